@@ -1,0 +1,208 @@
+"""The validated public entry point of the metric: :func:`coordination_complexity`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcl.metrics.batched import batch_scores, batch_scores_jit
+from jaxcl.metrics.kernels import (
+    DEFAULT_ALPHA,
+    DEFAULT_THETA,
+    DEFAULT_WEIGHTS,
+    ComplexityScores,
+)
+
+#: Batches are padded up to a bucket so that scoring many differently sized batches compiles a
+#: handful of programs, not one per size: powers of two up to this size, multiples of it above.
+BATCH_BUCKET = 1024
+
+
+def _bucket(b: int) -> int:
+    if b <= BATCH_BUCKET:
+        return 1 << (b - 1).bit_length()
+    return -(-b // BATCH_BUCKET) * BATCH_BUCKET
+
+
+def _is_tracer(*xs) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def _per_episode(name: str, value, b: int) -> np.ndarray:
+    """Broadcasts a scalar or ``[B]`` value to ``[B]`` float64, or raises naming ``name``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a number or a [B] array, got {value!r}") from err
+    if arr.ndim == 0:
+        arr = np.full(b, float(arr))
+    if arr.shape != (b,):
+        raise ValueError(f"{name}: expected a scalar or shape ({b},), got shape {arr.shape}")
+    return arr
+
+
+def _first(bad: np.ndarray) -> int:
+    """Index of the first True in a ``[B]`` bool array."""
+    return int(np.flatnonzero(bad)[0])
+
+
+def _scalar(name: str, value, *, low: float = 0.0) -> float:
+    try:
+        v = float(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a finite scalar, got {value!r}") from err
+    if not np.isfinite(v) or v < low:
+        raise ValueError(f"{name}: expected a finite value >= {low}, got {v}")
+    return v
+
+
+def validate_inputs(positions, alive, n_goals, local_ratio, theta, alpha, weights):
+    """Checks every input of :func:`coordination_complexity` on the host.
+
+    Returns:
+        ``(positions [B,T,N,D] float32, alive [B,T,N] bool, n_goals [B], local_ratio [B],
+        theta, alpha, weights [3])`` as NumPy values.
+
+    Raises:
+        ValueError: naming the field and, for per-episode problems, the first offending episode.
+    """
+    try:
+        pos = np.asarray(positions)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"positions: not an array ({err})") from err
+    if pos.ndim != 4:
+        raise ValueError(f"positions: expected shape [B, T, N, D], got shape {pos.shape}")
+    if not (np.issubdtype(pos.dtype, np.floating) or np.issubdtype(pos.dtype, np.integer)):
+        raise ValueError(f"positions: expected a real numeric dtype, got {pos.dtype}")
+    b, t, n, d = pos.shape
+    if b == 0:
+        raise ValueError("positions: empty batch (B = 0)")
+    if t == 0:
+        raise ValueError("positions: episode 0 has no time steps (T = 0)")
+    if n == 0:
+        raise ValueError("positions: episode 0 has no agent slots (N = 0)")
+    if d not in (2, 3):
+        raise ValueError(f"positions: spatial dimension D must be 2 or 3, got D = {d}")
+
+    if alive is None:
+        al = np.ones((b, t, n), dtype=bool)
+    else:
+        al = np.asarray(alive)
+        if al.dtype != np.bool_:
+            raise ValueError(f"alive: expected a bool mask (True = valid), got dtype {al.dtype}")
+        if al.shape != (b, t, n):
+            raise ValueError(
+                f"alive: expected shape [B, T, N] = {(b, t, n)} to match positions {pos.shape}, "
+                f"got {al.shape}"
+            )
+
+    pos = pos.astype(np.float32, copy=False)
+    bad = ~np.isfinite(pos).all(axis=-1) & al  # [B, T, N]
+    if bad.any():
+        ep, step, agent = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(
+            f"positions: episode {ep} has a non-finite value at an alive slot "
+            f"(t = {step}, agent = {agent})"
+        )
+
+    ng = _per_episode("n_goals", n_goals, b)
+    bad = ~np.isfinite(ng) | (ng < 1) | (ng != np.round(ng))
+    if bad.any():
+        ep = _first(bad)
+        raise ValueError(f"n_goals: episode {ep} has n_goals = {ng[ep]}; expected an integer >= 1")
+    lam = _per_episode("local_ratio", local_ratio, b)
+    bad = ~np.isfinite(lam) | (lam < 0) | (lam > 1)
+    if bad.any():
+        ep = _first(bad)
+        raise ValueError(f"local_ratio: episode {ep} has local_ratio = {lam[ep]}; expected [0, 1]")
+
+    theta_v = _scalar("theta", theta)
+    alpha_v = _scalar("alpha", alpha)
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (3,) or not np.isfinite(w).all():
+        raise ValueError(f"weights: expected 3 finite numbers (w_H, w_I, w_O), got {weights!r}")
+    return pos, al, ng, lam, theta_v, alpha_v, w
+
+
+def coordination_complexity(
+    positions,
+    alive=None,
+    *,
+    n_goals,
+    local_ratio,
+    theta: float = DEFAULT_THETA,
+    alpha: float = DEFAULT_ALPHA,
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+) -> ComplexityScores:
+    """Coordination complexity of a batch of episodes (DESIGN.md §2, paper Eq. 1–5).
+
+    ``C = w_H·H + w_I·I + w_O·O`` with H the base-2 entropy of the proximity graph's edge weights
+    (contact when ``‖p_i − p_j‖ < theta``), ``I = 1 / (1 + alpha·d̄_min)`` and
+    ``O = max(0, (n_agents − n_goals) / n_goals)·(1 − local_ratio)``.
+
+    Inputs are validated on the host before anything is traced. Called on tracers (inside your
+    own ``jit``), only shapes are checked and the pure kernel :func:`batch_scores` runs.
+    ``theta``, ``alpha`` and ``weights`` are traced: sweeping them does not recompile. Batches are
+    padded to a size bucket (see :data:`BATCH_BUCKET`) so new batch sizes rarely recompile.
+
+    Args:
+        positions: ``[B, T, N, D]`` positions in normalised units, D ∈ {2, 3}. Dead slots may
+            hold anything, NaN included.
+        alive: ``[B, T, N]`` bool, True = agent exists and its position is valid; None = all alive.
+        n_goals: integer goal count ``>= 1``, a scalar or ``[B]``.
+        local_ratio: ``λ ∈ [0, 1]``, a scalar or ``[B]``.
+        theta: contact radius (default 0.5).
+        alpha: interference distance scale (default 2.0).
+        weights: ``(w_H, w_I, w_O)`` (default ``(0.4, 0.3, 0.3)``).
+
+    Returns:
+        :class:`ComplexityScores` of ``[B]`` float32 arrays.
+
+    Raises:
+        ValueError: naming the offending field and the first offending episode index.
+
+    Example:
+        >>> import numpy as np
+        >>> from jaxcl.metrics import coordination_complexity
+        >>> p = np.zeros((1, 5, 3, 2), np.float32)
+        >>> p[0, :, 1, 0] = 0.2  # agent 1 always 0.2 from agent 0; agent 2 on top of agent 0
+        >>> s = coordination_complexity(p, n_goals=3, local_ratio=0.5)
+        >>> [round(float(v[0]), 3) for v in s]  # three equal edges: H = log2(3)
+        [1.585, 0.882, 0.0, 0.899]
+    """
+    if _is_tracer(positions, alive, n_goals, local_ratio, theta, alpha, weights):
+        if jnp.ndim(positions) != 4:
+            raise ValueError(f"positions: expected shape [B, T, N, D], got {jnp.shape(positions)}")
+        b, t, n, _ = jnp.shape(positions)
+        al = jnp.ones((b, t, n), bool) if alive is None else alive
+        if jnp.shape(al) != (b, t, n):
+            raise ValueError(f"alive: expected shape {(b, t, n)}, got {jnp.shape(al)}")
+        ng = jnp.broadcast_to(jnp.asarray(n_goals, jnp.float32), (b,))
+        lam = jnp.broadcast_to(jnp.asarray(local_ratio, jnp.float32), (b,))
+        return batch_scores(positions, al, ng, lam, theta, alpha, jnp.asarray(weights))
+
+    pos, al, ng, lam, theta_v, alpha_v, w = validate_inputs(
+        positions, alive, n_goals, local_ratio, theta, alpha, weights
+    )
+    b = pos.shape[0]
+    bp = _bucket(b)
+    if bp != b:
+        # Padded episodes are all-dead with harmless parameters; sliced off below.
+        extra = bp - b
+        pos = np.concatenate([pos, np.zeros((extra, *pos.shape[1:]), np.float32)])
+        al = np.concatenate([al, np.zeros((extra, *al.shape[1:]), bool)])
+        ng = np.concatenate([ng, np.ones(extra)])
+        lam = np.concatenate([lam, np.zeros(extra)])
+    out = batch_scores_jit(
+        jnp.asarray(pos),
+        jnp.asarray(al),
+        jnp.asarray(ng, jnp.float32),
+        jnp.asarray(lam, jnp.float32),
+        jnp.float32(theta_v),
+        jnp.float32(alpha_v),
+        jnp.asarray(w, jnp.float32),
+    )
+    return ComplexityScores(*(v[:b] for v in out))
