@@ -1,0 +1,206 @@
+"""The MADDPG configuration: one frozen, typed record (DESIGN.md §6).
+
+Paper values are the defaults (actor/critic ``128-128``, buffer 10 000, batch 64, Adam 1e-3,
+γ 0.95, τ 0.01). The paper is silent on exploration, update frequency and clipping; the choices
+made here are documented per field and are the same for every curriculum strategy.
+
+Shape legend used by the whole ``jaxcl.maddpg`` package:
+    B: batch (transitions sampled from the replay buffer).
+    N: agent slots, ``n_max`` (fixed for a run; tasks with fewer agents are padded).
+    O: per-agent slot observation size, ``obs_dim``.
+    A: per-agent action size, ``act_dim``.
+
+Masks have positive polarity: ``agent_mask[..., i] == True`` means slot ``i`` holds a real agent.
+
+Example:
+    >>> from jaxcl.maddpg.config import MADDPGConfig
+    >>> cfg = MADDPGConfig.for_spread(n_max=3, l_max=3)
+    >>> cfg.obs_dim, cfg.act_dim, cfg.critic_input_dim
+    (19, 5, 75)
+    >>> cfg.noise_std(0), round(cfg.noise_std(cfg.noise_decay_steps), 3)
+    (0.5, 0.05)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from jaxcl.maddpg.slots import MULTIWALKER_OBS_DIM, slot_obs_dim
+
+#: Action bounds and sizes of the two families (FIELD-NOTES: mpe2 ``Box(0, 1, (5,))``,
+#: MultiWalker ``Box(-1, 1, (4,))``).
+SPREAD_ACT_DIM, SPREAD_ACT_LOW, SPREAD_ACT_HIGH = 5, 0.0, 1.0
+MULTIWALKER_ACT_DIM, MULTIWALKER_ACT_LOW, MULTIWALKER_ACT_HIGH = 4, -1.0, 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class MADDPGConfig:
+    """Hyper-parameters and shapes of one MADDPG run. Immutable; derived values are properties.
+
+    Use :meth:`for_spread` / :meth:`for_multiwalker` to get the shapes right for a family.
+    """
+
+    n_max: int
+    """Agent slots ``N``: the largest agent count of any task this run will see."""
+    obs_dim: int
+    """Per-agent slot observation size ``O`` (see :mod:`jaxcl.maddpg.slots`)."""
+    act_dim: int
+    """Per-agent action size ``A``."""
+    act_low: float = 0.0
+    """Lower action bound (same for every action component)."""
+    act_high: float = 1.0
+    """Upper action bound (same for every action component)."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of actor and critic (paper: 128-128, ReLU)."""
+    buffer_size: int = 10_000
+    """Replay capacity in transitions (paper: 10 000)."""
+    batch_size: int = 64
+    """Transitions per update (paper: 64)."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actors (paper: 1e-3)."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critics (paper: 1e-3)."""
+    gamma: float = 0.95
+    """Discount factor (paper: 0.95)."""
+    tau: float = 0.01
+    """Polyak rate of the soft target update ``θ' ← τ θ + (1 − τ) θ'`` (paper: 0.01)."""
+
+    max_grad_norm: float | None = 0.5
+    """Per-agent gradient-norm clip, applied separately to each slot's actor and critic gradient
+    (choice: 0.5 as in openai/maddpg, which clips each agent's optimiser separately; None = off).
+    Per-slot clipping keeps agents independent: one agent's large gradient never shrinks
+    another's, and padded slots cannot influence real ones."""
+    actor_preact_reg: float = 1e-3
+    """Weight of the policy regulariser ``mean(u²)`` on the actor's pre-tanh output ``u``
+    (choice: 1e-3 as in openai/maddpg; it keeps the tanh out of saturation). 0 = off."""
+
+    noise_std_start: float = 0.5
+    """Gaussian exploration std at env step 0, as a fraction of the action half-range
+    ``(act_high − act_low) / 2`` (choice; so both families explore alike)."""
+    noise_std_end: float = 0.05
+    """Exploration std after ``noise_decay_steps`` env steps (same units), held from then on."""
+    noise_decay_steps: int = 50_000
+    """Env steps over which the std anneals linearly from start to end (choice: 2 000 spread
+    episodes of 25 steps)."""
+
+    learning_starts: int = 1_000
+    """Transitions stored before the first update (choice; must be ≥ ``batch_size``)."""
+    update_every: int = 1
+    """Run an update round every ``update_every`` env steps once ``learning_starts`` transitions are
+    stored (choice: 1, the classic DDPG replay ratio)."""
+    updates_per_round: int = 1
+    """Gradient updates per round (choice: 1)."""
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"MADDPGConfig.{name}: {why}, got {getattr(self, name)!r}")
+
+        for name in ("n_max", "obs_dim", "act_dim", "buffer_size", "batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise bad(name, "expected an integer >= 1")
+        if not (math.isfinite(self.act_low) and math.isfinite(self.act_high)):
+            raise bad("act_low", "action bounds must be finite")
+        if not self.act_low < self.act_high:
+            raise bad("act_high", f"expected act_high > act_low = {self.act_low}")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise bad("hidden", "expected a non-empty tuple of widths >= 1")
+        if self.batch_size > self.buffer_size:
+            raise bad("batch_size", f"expected <= buffer_size = {self.buffer_size}")
+        for name in ("actor_lr", "critic_lr"):
+            if not getattr(self, name) > 0:
+                raise bad(name, "expected > 0")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise bad("gamma", "expected a value in [0, 1]")
+        if not 0.0 < self.tau <= 1.0:
+            raise bad("tau", "expected a value in (0, 1]")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise bad("max_grad_norm", "expected > 0 or None")
+        if not self.actor_preact_reg >= 0:
+            raise bad("actor_preact_reg", "expected >= 0")
+        for name in ("noise_std_start", "noise_std_end"):
+            if not getattr(self, name) >= 0:
+                raise bad(name, "expected >= 0")
+        if self.noise_decay_steps < 0:
+            raise bad("noise_decay_steps", "expected >= 0")
+        if not self.batch_size <= self.learning_starts:
+            raise bad("learning_starts", f"expected >= batch_size = {self.batch_size}")
+        if self.learning_starts > self.buffer_size:
+            raise bad("learning_starts", f"expected <= buffer_size = {self.buffer_size}")
+        for name in ("update_every", "updates_per_round"):
+            if getattr(self, name) < 1:
+                raise bad(name, "expected an integer >= 1")
+
+    # ---- constructors per family -------------------------------------------------------------
+
+    @classmethod
+    def for_spread(cls, n_max: int, l_max: int, **overrides) -> MADDPGConfig:
+        """Config for Simple Spread with ``n_max`` agent and ``l_max`` landmark slots.
+
+        Args:
+            n_max: agent slots (≥ the largest agent count in the run).
+            l_max: landmark slots (≥ the largest landmark count in the run).
+            **overrides: any other field of :class:`MADDPGConfig`.
+        """
+        return cls(
+            n_max=n_max,
+            obs_dim=slot_obs_dim(n_max, l_max),
+            act_dim=SPREAD_ACT_DIM,
+            act_low=SPREAD_ACT_LOW,
+            act_high=SPREAD_ACT_HIGH,
+            **overrides,
+        )
+
+    @classmethod
+    def for_multiwalker(cls, n_max: int, **overrides) -> MADDPGConfig:
+        """Config for MultiWalker with ``n_max`` walker slots (obs 31, actions [−1, 1]^4)."""
+        return cls(
+            n_max=n_max,
+            obs_dim=MULTIWALKER_OBS_DIM,
+            act_dim=MULTIWALKER_ACT_DIM,
+            act_low=MULTIWALKER_ACT_LOW,
+            act_high=MULTIWALKER_ACT_HIGH,
+            **overrides,
+        )
+
+    # ---- derived values ----------------------------------------------------------------------
+
+    @property
+    def critic_slot_dim(self) -> int:
+        """Critic input features per agent slot: ``[present flag (1), obs (O), action (A)]``."""
+        return 1 + self.obs_dim + self.act_dim
+
+    @property
+    def critic_input_dim(self) -> int:
+        """Critic input size ``N · (1 + O + A)`` (all agents' flags, observations and actions)."""
+        return self.n_max * self.critic_slot_dim
+
+    @property
+    def act_scale(self) -> float:
+        """Action half-range ``(act_high − act_low) / 2``; the unit of the exploration std."""
+        return 0.5 * (self.act_high - self.act_low)
+
+    @property
+    def act_center(self) -> float:
+        """Action mid-point ``(act_high + act_low) / 2`` (the actor's output at tanh = 0)."""
+        return 0.5 * (self.act_high + self.act_low)
+
+    def noise_std(self, env_step: int) -> float:
+        """Exploration std at ``env_step`` (fraction of the half-range; linear anneal, then flat).
+
+        ``std(t) = start + (end − start) · min(t / noise_decay_steps, 1)``.
+        """
+        if self.noise_decay_steps == 0:
+            return float(self.noise_std_end)
+        frac = min(max(env_step, 0) / self.noise_decay_steps, 1.0)
+        return float(self.noise_std_start + (self.noise_std_end - self.noise_std_start) * frac)
+
+    def should_update(self, env_step: int, n_stored: int) -> bool:
+        """True when an update round is due after env step ``env_step`` (counted from 1).
+
+        Args:
+            env_step: env steps taken so far in the run (after this step).
+            n_stored: transitions currently stored in the replay buffer.
+        """
+        return n_stored >= self.learning_starts and env_step % self.update_every == 0

@@ -1,0 +1,160 @@
+"""Actor and centralised critic (Flax linen), stacked on a leading agent-slot axis (DESIGN.md §6).
+
+Each agent slot ``i < n_max`` has its own actor ``μ_i`` and critic ``Q_i``; their parameters are
+stacked on a leading axis of size ``N = n_max`` (one pytree, every leaf ``[N, ...]``), created by
+``vmap`` over per-slot keys and applied by ``vmap`` over that axis.
+
+Shape legend (see :mod:`jaxcl.maddpg.config`): ``B`` batch, ``N`` agent slots, ``O`` slot
+observation, ``A`` action. ``agent_mask`` is bool with True = real agent.
+
+Critic input for one sample: the concatenation over slots ``j`` of ``[present_j, o_j, a_j]``,
+``[N · (1 + O + A)]``, with ``o_j`` and ``a_j`` set to 0.0 for absent slots (``jnp.where``), so a
+padded slot is flagged and contributes nothing but a zero input.
+
+Example:
+    >>> import jax, jax.numpy as jnp
+    >>> from jaxcl.maddpg.config import MADDPGConfig
+    >>> from jaxcl.maddpg.networks import make_networks
+    >>> cfg = MADDPGConfig.for_spread(n_max=3, l_max=3)
+    >>> nets = make_networks(cfg)
+    >>> actor_p, critic_p = nets.init(jax.random.key(0))
+    >>> nets.actor_apply(actor_p, jnp.zeros((64, 3, cfg.obs_dim))).shape
+    (64, 3, 5)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxcl.maddpg.config import MADDPGConfig
+
+Params = Any  # a pytree of arrays; stacked params have a leading [N] axis on every leaf
+
+
+class Actor(nn.Module):
+    """Deterministic policy ``obs → hidden… → act`` with a tanh output rescaled to the bounds.
+
+    ``a = center + scale · tanh(u)`` where ``u`` is the last layer's pre-activation, so
+    ``a ∈ [low, high]`` component-wise.
+
+    Attributes:
+        hidden: hidden widths (ReLU).
+        act_dim: ``A``.
+        act_low: lower bound (scalar).
+        act_high: upper bound (scalar).
+    """
+
+    hidden: Sequence[int]
+    act_dim: int
+    act_low: float
+    act_high: float
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, return_preact: bool = False):
+        """Maps ``[..., O]`` observations to ``[..., A]`` actions (and ``[..., A]`` pre-tanh ``u``
+        when ``return_preact``)."""
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        u = nn.Dense(self.act_dim)(x)
+        scale = 0.5 * (self.act_high - self.act_low)
+        center = 0.5 * (self.act_high + self.act_low)
+        a = center + scale * jnp.tanh(u)
+        return (a, u) if return_preact else a
+
+
+class Critic(nn.Module):
+    """Centralised action value ``[N · (1 + O + A)] → hidden… → 1`` (ReLU, linear output).
+
+    Attributes:
+        hidden: hidden widths.
+    """
+
+    hidden: Sequence[int]
+
+    @nn.compact
+    def __call__(self, joint: jax.Array) -> jax.Array:
+        """Maps ``[..., N·(1 + O + A)]`` joint inputs (see :func:`critic_input`) to ``[...]``."""
+        x = joint
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(1)(x)[..., 0]
+
+
+def critic_input(obs: jax.Array, actions: jax.Array, agent_mask: jax.Array) -> jax.Array:
+    """Joint critic input: per slot ``[present, obs, action]``, absent slots zeroed, flattened.
+
+    Args:
+        obs: ``[..., N, O]`` slot observations.
+        actions: ``[..., N, A]`` actions.
+        agent_mask: ``[..., N]`` bool, True = real agent.
+
+    Returns:
+        ``[..., N · (1 + O + A)]`` float32.
+    """
+    m = agent_mask[..., None]  # [..., N, 1]
+    obs = jnp.where(m, obs, 0.0)
+    actions = jnp.where(m, actions, 0.0)
+    flag = m.astype(obs.dtype)
+    x = jnp.concatenate([flag, obs, actions], axis=-1)  # [..., N, 1 + O + A]
+    return x.reshape(*x.shape[:-2], -1)  # [..., N · (1 + O + A)]
+
+
+class Networks(NamedTuple):
+    """The stacked networks of a run (pure functions; see :func:`make_networks`).
+
+    Attributes:
+        actor: the per-slot :class:`Actor` module.
+        critic: the per-slot :class:`Critic` module.
+        init: ``key -> (actor_params, critic_params)``, every leaf ``[N, ...]``.
+        actor_apply: ``(actor_params, obs [B, N, O]) -> actions [B, N, A]`` (slot i uses μ_i; no
+            masking, see :mod:`jaxcl.maddpg.acting`).
+        actor_apply_preact: same, returning ``(actions, preact)``, both ``[B, N, A]``.
+        critic_apply: ``(critic_params, joint [B, N, N·(1+O+A)]) -> q [B, N]``: slot i's critic
+            ``Q_i`` applied to the joint input row ``joint[:, i]`` (the rows differ only where agent
+            i's action is replaced, as in the actor loss).
+    """
+
+    actor: Actor
+    critic: Critic
+    init: Callable[[jax.Array], tuple[Params, Params]]
+    actor_apply: Callable[[Params, jax.Array], jax.Array]
+    actor_apply_preact: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array]]
+    critic_apply: Callable[[Params, jax.Array], jax.Array]
+
+
+def make_networks(config: MADDPGConfig) -> Networks:
+    """Builds the stacked actor and critic for ``config`` (``n_max``, dims, bounds, hidden)."""
+    actor = Actor(
+        hidden=tuple(config.hidden),
+        act_dim=config.act_dim,
+        act_low=config.act_low,
+        act_high=config.act_high,
+    )
+    critic = Critic(hidden=tuple(config.hidden))
+    n = config.n_max
+
+    def init(key: jax.Array) -> tuple[Params, Params]:
+        actor_key, critic_key = jax.random.split(key)
+        dummy_obs = jnp.zeros((config.obs_dim,), jnp.float32)
+        dummy_joint = jnp.zeros((config.critic_input_dim,), jnp.float32)
+        actor_params = jax.vmap(actor.init, in_axes=(0, None))(
+            jax.random.split(actor_key, n), dummy_obs
+        )
+        critic_params = jax.vmap(critic.init, in_axes=(0, None))(
+            jax.random.split(critic_key, n), dummy_joint
+        )
+        return actor_params, critic_params
+
+    # Batch-major data [B, N, ...]: map the slot axis of the data (1) onto the params' axis (0).
+    actor_apply = jax.vmap(actor.apply, in_axes=(0, 1), out_axes=1)
+    actor_apply_preact = jax.vmap(
+        lambda p, o: actor.apply(p, o, return_preact=True), in_axes=(0, 1), out_axes=1
+    )
+    critic_apply = jax.vmap(critic.apply, in_axes=(0, 1), out_axes=1)
+    return Networks(actor, critic, init, actor_apply, actor_apply_preact, critic_apply)
