@@ -23,8 +23,9 @@ EXIT_USER_ERROR = 2
 _COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
 
 
-def _print_table(header: list[str], rows: list[list[str]], out=sys.stdout) -> None:
-    """Prints a plain aligned text table."""
+def _print_table(header: list[str], rows: list[list[str]], out=None) -> None:
+    """Prints a plain aligned text table (to stdout by default)."""
+    out = sys.stdout if out is None else out
     widths = [
         max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
     ]

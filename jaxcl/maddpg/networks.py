@@ -118,6 +118,8 @@ class Networks(NamedTuple):
         critic_apply: ``(critic_params, joint [B, N, N·(1+O+A)]) -> q [B, N]``: slot i's critic
             ``Q_i`` applied to the joint input row ``joint[:, i]`` (the rows differ only where agent
             i's action is replaced, as in the actor loss).
+        critic_apply_shared: ``(critic_params, joint [B, N·(1+O+A)]) -> q [B, N]``: every slot's
+            critic applied to the same joint input.
     """
 
     actor: Actor
@@ -126,6 +128,7 @@ class Networks(NamedTuple):
     actor_apply: Callable[[Params, jax.Array], jax.Array]
     actor_apply_preact: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array]]
     critic_apply: Callable[[Params, jax.Array], jax.Array]
+    critic_apply_shared: Callable[[Params, jax.Array], jax.Array]
 
 
 def make_networks(config: MADDPGConfig) -> Networks:
@@ -157,4 +160,7 @@ def make_networks(config: MADDPGConfig) -> Networks:
         lambda p, o: actor.apply(p, o, return_preact=True), in_axes=(0, 1), out_axes=1
     )
     critic_apply = jax.vmap(critic.apply, in_axes=(0, 1), out_axes=1)
-    return Networks(actor, critic, init, actor_apply, actor_apply_preact, critic_apply)
+    critic_apply_shared = jax.vmap(critic.apply, in_axes=(0, None), out_axes=1)
+    return Networks(
+        actor, critic, init, actor_apply, actor_apply_preact, critic_apply, critic_apply_shared
+    )

@@ -98,6 +98,18 @@ def _masked_mean_per_slot(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0), axis=0) / jnp.maximum(count, 1)
 
 
+def sanitize_batch(batch: Batch) -> Batch:
+    """Zeroes absent slots' obs, actions, rewards and next obs (``jnp.where``), so that whatever
+    a padded slot holds — NaN included — reaches neither a loss nor a gradient."""
+    m, m_next = batch.agent_mask, batch.next_agent_mask  # [B, N] bool
+    return batch._replace(
+        obs=jnp.where(m[..., None], batch.obs, 0.0),
+        actions=jnp.where(m[..., None], batch.actions, 0.0),
+        rewards=jnp.where(m, batch.rewards, 0.0),
+        next_obs=jnp.where(m_next[..., None], batch.next_obs, 0.0),
+    )
+
+
 def make_losses(config: MADDPGConfig, networks: Networks) -> Losses:
     """Builds the critic and actor losses (pure closures over ``config`` and ``networks``)."""
     gamma = config.gamma
@@ -110,20 +122,19 @@ def make_losses(config: MADDPGConfig, networks: Networks) -> Losses:
         target_critic_params: Params,
         batch: Batch,
     ) -> tuple[jax.Array, CriticAux]:
+        batch = sanitize_batch(batch)
         mask, next_mask = batch.agent_mask, batch.next_agent_mask  # [B, N] bool
         # a'_j = μ'_j(o'_j); critic_input zeroes (and flags) slots absent at o'.
         next_act = networks.actor_apply(target_actor_params, batch.next_obs)  # [B, N, A]
         next_joint = critic_input(batch.next_obs, next_act, next_mask)  # [B, D]
-        # Every slot's critic sees the same joint input: broadcast it to the slot axis.
-        next_joint = jnp.broadcast_to(next_joint[:, None], (next_joint.shape[0], n, -1))
-        q_next = networks.critic_apply(target_critic_params, next_joint)  # [B, N]
+        # Every slot's critic sees the same joint input.
+        q_next = networks.critic_apply_shared(target_critic_params, next_joint)  # [B, N]
         not_done = 1.0 - batch.done.astype(jnp.float32)  # [B, N]
         # y_i = r_i + γ (1 − done_i) Q'_i(x', a'); constant w.r.t. φ.
         target = jax.lax.stop_gradient(batch.rewards + gamma * not_done * q_next)  # [B, N]
 
         joint = critic_input(batch.obs, batch.actions, mask)  # [B, D]
-        joint = jnp.broadcast_to(joint[:, None], (joint.shape[0], n, -1))  # [B, N, D]
-        q = networks.critic_apply(critic_params, joint)  # [B, N]
+        q = networks.critic_apply_shared(critic_params, joint)  # [B, N]
         per_slot = _masked_mean_per_slot(jnp.square(q - target), mask)  # [N]
         aux = CriticAux(
             loss_per_slot=per_slot,
@@ -135,6 +146,7 @@ def make_losses(config: MADDPGConfig, networks: Networks) -> Losses:
     def actor_loss(
         actor_params: Params, critic_params: Params, batch: Batch
     ) -> tuple[jax.Array, ActorAux]:
+        batch = sanitize_batch(batch)
         mask = batch.agent_mask  # [B, N]
         b = mask.shape[0]
         new_act, preact = networks.actor_apply_preact(actor_params, batch.obs)  # [B, N, A] x2

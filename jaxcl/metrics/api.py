@@ -16,15 +16,15 @@ from jaxcl.metrics.kernels import (
     ComplexityScores,
 )
 
-#: Batches are padded up to a bucket so that scoring many differently sized batches compiles a
-#: handful of programs, not one per size: powers of two up to this size, multiples of it above.
-BATCH_BUCKET = 1024
+#: Large batches are scored in chunks of this many episodes (contiguous views of the input, no
+#: copy); a chunk smaller than this is padded up to the next power of two. Scoring batches of any
+#: size therefore compiles at most log2(CHUNK) + 1 programs per (T, N, D).
+CHUNK = 4096
 
 
 def _bucket(b: int) -> int:
-    if b <= BATCH_BUCKET:
-        return 1 << (b - 1).bit_length()
-    return -(-b // BATCH_BUCKET) * BATCH_BUCKET
+    """Padded size of a chunk of ``b <= CHUNK`` episodes: the next power of two."""
+    return 1 << (b - 1).bit_length()
 
 
 def _is_tracer(*xs) -> bool:
@@ -100,7 +100,8 @@ def validate_inputs(positions, alive, n_goals, local_ratio, theta, alpha, weight
             )
 
     pos = pos.astype(np.float32, copy=False)
-    bad = ~np.isfinite(pos).all(axis=-1) & al  # [B, T, N]
+    # One pass over the data when everything is finite; the masked search only on failure.
+    bad = np.zeros(0, bool) if np.isfinite(pos).all() else ~np.isfinite(pos).all(axis=-1) & al
     if bad.any():
         ep, step, agent = (int(v) for v in np.argwhere(bad)[0])
         raise ValueError(
@@ -146,7 +147,8 @@ def coordination_complexity(
     Inputs are validated on the host before anything is traced. Called on tracers (inside your
     own ``jit``), only shapes are checked and the pure kernel :func:`batch_scores` runs.
     ``theta``, ``alpha`` and ``weights`` are traced: sweeping them does not recompile. Batches are
-    padded to a size bucket (see :data:`BATCH_BUCKET`) so new batch sizes rarely recompile.
+    scored in chunks of :data:`CHUNK` episodes, the last padded to a power of two, so new batch
+    sizes rarely recompile.
 
     Args:
         positions: ``[B, T, N, D]`` positions in normalised units, D ∈ {2, 3}. Dead slots may
@@ -159,7 +161,7 @@ def coordination_complexity(
         weights: ``(w_H, w_I, w_O)`` (default ``(0.4, 0.3, 0.3)``).
 
     Returns:
-        :class:`ComplexityScores` of ``[B]`` float32 arrays.
+        :class:`ComplexityScores` of ``[B]`` float32 NumPy arrays (JAX arrays when traced).
 
     Raises:
         ValueError: naming the offending field and the first offending episode index.
@@ -187,22 +189,25 @@ def coordination_complexity(
     pos, al, ng, lam, theta_v, alpha_v, w = validate_inputs(
         positions, alive, n_goals, local_ratio, theta, alpha, weights
     )
-    b = pos.shape[0]
-    bp = _bucket(b)
-    if bp != b:
-        # Padded episodes are all-dead with harmless parameters; sliced off below.
-        extra = bp - b
-        pos = np.concatenate([pos, np.zeros((extra, *pos.shape[1:]), np.float32)])
-        al = np.concatenate([al, np.zeros((extra, *al.shape[1:]), bool)])
-        ng = np.concatenate([ng, np.ones(extra)])
-        lam = np.concatenate([lam, np.zeros(extra)])
-    out = batch_scores_jit(
-        jnp.asarray(pos),
-        jnp.asarray(al),
-        jnp.asarray(ng, jnp.float32),
-        jnp.asarray(lam, jnp.float32),
-        jnp.float32(theta_v),
-        jnp.float32(alpha_v),
-        jnp.asarray(w, jnp.float32),
+    hyper = (np.float32(theta_v), np.float32(alpha_v), w.astype(np.float32))
+    ng, lam = ng.astype(np.float32), lam.astype(np.float32)
+    pending = []
+    for start in range(0, pos.shape[0], CHUNK):
+        stop = min(start + CHUNK, pos.shape[0])
+        chunk = [pos[start:stop], al[start:stop], ng[start:stop], lam[start:stop]]
+        m = stop - start
+        if (bp := _bucket(m)) != m:
+            # Padded episodes are all-dead with harmless parameters (n_goals = 1); sliced off.
+            fill = (0.0, False, 1.0, 0.0)
+            chunk = [
+                np.concatenate([x, np.full((bp - m, *x.shape[1:]), f, x.dtype)])
+                for x, f in zip(chunk, fill, strict=True)
+            ]
+        # Dispatch is asynchronous: all chunks are queued before the first result is read.
+        pending.append((batch_scores_jit(*chunk, *hyper), m))
+    return ComplexityScores(
+        *(
+            np.concatenate([np.asarray(out[k])[:m] for out, m in pending])
+            for k in range(len(ComplexityScores._fields))
+        )
     )
-    return ComplexityScores(*(v[:b] for v in out))

@@ -1,0 +1,103 @@
+"""Updates/s of the jitted MADDPG update (paper architecture), printed as one JSON line.
+
+Usage: python benchmarks/maddpg_update.py [--n-max 3] [--batch 64] [--blocks 7] [--block 100]
+       [--grid]   (``--grid``: N ∈ {3, 6} × batch ∈ {64, 1024}, one JSON line each)
+
+Spread shapes (``l_max = n_max``). Each timed block runs ``--block`` updates back to back on
+device-resident batches and blocks on the result; the median block rate is reported. FIELD-NOTES:
+a plain jitted JAX update ≈ 340 updates/s at N = 3, batch 64 on the 2-core dev machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcl.maddpg import MADDPGConfig, ReplayBuffer, init_state, make_update
+
+
+def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
+    cfg = MADDPGConfig.for_spread(n_max=n_max, l_max=n_max, batch_size=batch)
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer.from_config(cfg)
+    mask = np.ones(n_max, bool)
+    for _ in range(cfg.buffer_size):
+        buf.add(
+            rng.normal(size=(n_max, cfg.obs_dim)),
+            rng.uniform(size=(n_max, cfg.act_dim)),
+            rng.normal(size=n_max),
+            rng.normal(size=(n_max, cfg.obs_dim)),
+            False,
+            mask,
+        )
+    batches = [jax.device_put(buf.sample(rng, batch)) for _ in range(8)]
+    update = make_update(cfg)
+    state = init_state(cfg, jax.random.key(0))
+    key = jax.random.key(1)
+    t0 = time.perf_counter()
+    state, m = update(state, batches[0], key)
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
+    for i in range(20):  # warm-up
+        state, m = update(state, batches[i % 8], key)
+    jax.block_until_ready(state)
+    rates = []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for i in range(block):
+            state, m = update(state, batches[i % 8], key)
+        jax.block_until_ready(state)
+        rates.append(block / (time.perf_counter() - t0))
+    flops = None
+    try:
+        cost = update.lower(state, batches[0], key).compile().cost_analysis()
+        cost = cost[0] if isinstance(cost, list) else cost
+        flops = float(cost.get("flops", 0.0)) or None
+    except Exception:  # cost analysis is best-effort, backend dependent
+        pass
+    med = statistics.median(rates)
+    return {
+        "benchmark": "maddpg_update",
+        "n_max": n_max,
+        "batch": batch,
+        "hidden": list(cfg.hidden),
+        "updates_per_s": round(med, 1),
+        "updates_per_s_min": round(min(rates), 1),
+        "updates_per_s_max": round(max(rates), 1),
+        "blocks": blocks,
+        "block": block,
+        "compile_s": round(compile_s, 2),
+        "mflop_per_update": None if flops is None else round(flops / 1e6, 1),
+        "gflop_per_s": None if flops is None else round(flops * med / 1e9, 1),
+        "nonfinite": bool(m.nonfinite),
+        "device": str(jax.devices()[0]),
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n-max", type=int, default=3)
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--blocks", type=int, default=7)
+    p.add_argument("--block", type=int, default=100)
+    p.add_argument("--grid", action="store_true")
+    args = p.parse_args()
+    grid = [(3, 64), (6, 64), (3, 1024), (6, 1024)] if args.grid else [(args.n_max, args.batch)]
+    for n, b in grid:
+        print(json.dumps(bench(n, b, args.blocks, args.block)), flush=True)
+
+
+if __name__ == "__main__":
+    jnp.zeros(())  # initialise the backend before timing anything
+    main()

@@ -1,0 +1,107 @@
+"""`jaxcl score TRAJ.npz`: output formats and one-line errors with non-zero exits."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxcl.cli import main
+from jaxcl.metrics import coordination_complexity
+
+
+@pytest.fixture
+def traj(tmp_path):
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(-1, 1, (4, 6, 3, 2)).astype(np.float32)
+    alive = rng.random((4, 6, 3)) < 0.9
+    path = tmp_path / "traj.npz"
+    np.savez(path, positions=pos, alive=alive, n_goals=2, local_ratio=0.5)
+    return path, pos, alive
+
+
+def test_score_json_matches_library(traj, capsys):
+    path, pos, alive = traj
+    assert main(["score", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    want = coordination_complexity(pos, alive, n_goals=2, local_ratio=0.5)
+    assert len(out["episodes"]) == 4
+    np.testing.assert_allclose([e["combined"] for e in out["episodes"]], want.combined, rtol=1e-6)
+    assert out["mean"]["entropy"] == pytest.approx(float(np.mean(want.entropy)), rel=1e-6)
+
+
+def test_flags_override_file_values(traj, capsys):
+    path, pos, alive = traj
+    assert main(["score", str(path), "--json", "--n-goals", "1", "--local-ratio", "0"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    # 3 agents, 1 goal, lambda 0 -> O = 2 wherever all three agents appear.
+    want = coordination_complexity(pos, alive, n_goals=1, local_ratio=0.0)
+    np.testing.assert_allclose([e["goal_overlap"] for e in out["episodes"]], want.goal_overlap)
+
+
+def test_table_and_csv(traj, tmp_path, capsys):
+    path, *_ = traj
+    out_csv = tmp_path / "sub" / "scores.csv"
+    assert main(["score", str(path), "--csv", str(out_csv)]) == 0
+    text = capsys.readouterr().out
+    assert "mean" in text and "H" in text.splitlines()[0]
+    rows = list(csv.DictReader(out_csv.open()))
+    assert [r["episode"] for r in rows] == ["0", "1", "2", "3"]
+    assert set(rows[0]) == {"episode", "entropy", "interference", "goal_overlap", "combined"}
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+def _run(args):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxcl.cli", *args], capture_output=True, text=True
+    )
+
+
+@pytest.mark.parametrize(
+    "make, expect",
+    [
+        (lambda d: d / "missing.npz", "no such file"),
+        (lambda d: _write(d / "x.npz", "not a zip"), "not a readable .npz"),
+        (
+            lambda d: np.savez(d / "k.npz", pos=np.zeros(3)) or d / "k.npz",
+            "missing key 'positions'",
+        ),
+        (
+            lambda d: (
+                np.savez(d / "g.npz", positions=np.zeros((1, 2, 2, 2)), local_ratio=0.5)
+                or d / "g.npz"
+            ),
+            "--n-goals",
+        ),
+        (
+            lambda d: (
+                np.savez(
+                    d / "n.npz", positions=np.full((2, 2, 2, 2), np.nan), n_goals=1, local_ratio=0.5
+                )
+                or d / "n.npz"
+            ),
+            "positions: episode 0",
+        ),
+        (
+            lambda d: (
+                np.savez(
+                    d / "l.npz", positions=np.zeros((2, 2, 2, 2)), n_goals=1, local_ratio=[0.5, 2.0]
+                )
+                or d / "l.npz"
+            ),
+            "local_ratio: episode 1",
+        ),
+    ],
+)
+def test_errors_are_one_line_and_non_zero(tmp_path, make, expect):
+    res = _run(["score", str(make(tmp_path))])
+    assert res.returncode != 0
+    assert expect in res.stderr
+    assert "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
