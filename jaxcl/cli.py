@@ -12,7 +12,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import tyro
@@ -64,6 +64,13 @@ class Score:
 
     traj: Annotated[Path | None, tyro.conf.Positional] = None
     """.npz with positions [B,T,N,D] and optional alive [B,T,N], n_goals, local_ratio."""
+    suite: str | None = None
+    """Instead of a file: a built-in suite name or a suite TOML path; every task is rolled out
+    with a uniform-random policy and scored."""
+    episodes: int = 20
+    """Random-policy episodes per task (with --suite)."""
+    seed: int = 0
+    """Rollout seed (with --suite)."""
     n_goals: float | None = None
     """Goal count (overrides the file's n_goals)."""
     local_ratio: float | None = None
@@ -80,9 +87,65 @@ class Score:
     """Also write per-episode scores to this CSV file."""
 
     def run(self) -> int:
-        if self.traj is None:
-            raise ValueError("score: give a trajectory file (jaxcl score TRAJ.npz)")
+        if (self.traj is None) == (self.suite is None):
+            raise ValueError("score: give either a trajectory file or --suite (not both)")
+        if self.suite is not None:
+            return self._score_suite(self.suite)
         return self._score_file(self.traj)
+
+    def _score_suite(self, suite_name: str) -> int:
+        from jaxcl.tasks import load_suite
+        from jaxcl.validation.runner import score_tasks
+
+        suite = load_suite(suite_name)
+        records = score_tasks(
+            suite.tasks,
+            self.episodes,
+            self.seed,
+            theta=self.theta,
+            alpha=self.alpha,
+            weights=self.weights,
+        )
+        records.sort(key=lambda r: r["combined"]["mean"])
+        keys = ("name", "family", "n_agents", *_COMPONENTS, "random_return", "random_success")
+        tasks = [{k: r[k] for k in keys} for r in records]
+        if self.csv is not None:
+            header = ["name", "family", "n_agents"]
+            for k in _COMPONENTS:
+                header += [f"{k}_mean", f"{k}_std"]
+            header += ["random_return", "random_success"]
+            rows = [
+                [t["name"], t["family"], t["n_agents"]]
+                + [v for k in _COMPONENTS for v in (t[k]["mean"], t[k]["std"])]
+                + [t["random_return"], t["random_success"]]
+                for t in tasks
+            ]
+            _write_csv(self.csv, header, rows)
+        if self.json:
+            print(
+                json.dumps(
+                    {
+                        "suite": suite.name,
+                        "episodes": self.episodes,
+                        "seed": self.seed,
+                        "tasks": tasks,
+                    }
+                )
+            )
+            return 0
+
+        def pm(d):
+            return f"{d['mean']:.3f}±{d['std']:.3f}"
+
+        rows = [
+            [t["name"], t["family"], str(t["n_agents"])]
+            + [pm(t[k]) for k in _COMPONENTS]
+            + [f"{t['random_return']:.2f}", f"{t['random_success']:.2f}"]
+            for t in tasks
+        ]
+        print(f"suite {suite.name}: {self.episodes} random episodes per task, seed {self.seed}")
+        _print_table(["task", "family", "N", "H", "I", "O", "C", "return", "success"], rows)
+        return 0
 
     def _score_file(self, path: Path) -> int:
         from jaxcl.metrics import coordination_complexity
@@ -138,8 +201,62 @@ def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
         raise ValueError(f"{path}: cannot write CSV ({err.strerror or err})") from err
 
 
+@dataclasses.dataclass(frozen=True)
+class Validate:
+    """Validate the metric on a suite (the paper's Table I): Spearman rho of complexity against
+    random-policy difficulty, per family, with permutation p-values, bootstrap CIs and a
+    leave-one-out held-out rho of fitted weights."""
+
+    suite: str = "spread-validation"
+    """Built-in suite name or suite TOML path."""
+    episodes: int = 20
+    """Random-policy episodes per task."""
+    seed: int = 0
+    """Seed of rollouts, permutations and bootstrap."""
+    out: Path = Path("runs/validate")
+    """Output directory: validation.json, validation.md, validation.png (per family)."""
+    difficulty: Literal["return", "success"] = "return"
+    """Empirical difficulty: negated mean per-agent random return, or 1 - random success rate."""
+    permutations: int = 10000
+    """Permutations per p-value."""
+    bootstrap: int = 2000
+    """Bootstrap resamples per confidence interval."""
+
+    def run(self) -> int:
+        from jaxcl.validation.runner import validate_suite
+
+        results = validate_suite(
+            self.suite,
+            self.episodes,
+            self.seed,
+            self.out,
+            difficulty=self.difficulty,
+            n_permutations=self.permutations,
+            n_boot=self.bootstrap,
+        )
+        for family, res in results.items():
+            print(f"{res['suite']} ({family}), {res['episodes']} episodes, seed {res['seed']}")
+            rows = [
+                [
+                    r["metric"],
+                    _fmt(r["rho"]),
+                    _fmt(r["p_value"], 4),
+                    f"[{_fmt(r['ci95'][0])}, {_fmt(r['ci95'][1])}]",
+                ]
+                for r in res["rows"]
+            ]
+            rows.append(["held-out (LOO)", _fmt(res["heldout"]["rho"]), "", ""])
+            _print_table(["metric", "rho", "p", "95% CI"], rows)
+        print(f"wrote {self.out}")
+        return 0
+
+
+def _fmt(v, digits: int = 3) -> str:
+    return "nan" if v is None or v != v else f"{v:.{digits}f}"
+
+
 #: Subcommand name -> dataclass with a ``run() -> int`` method.
-SUBCOMMANDS: dict[str, type] = {"score": Score}
+SUBCOMMANDS: dict[str, type] = {"score": Score, "validate": Validate}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,63 @@
+"""Table I: the metric's Spearman rho against random-policy difficulty on both validation suites.
+
+Writes experiments/results/table1/{spread,multiwalker}/validation.{json,md,png} and
+experiments/results/table1/metadata.json. Default size: K = 20 episodes per task (both suites
+finish in a few minutes on a 2-core CPU); --smoke: K = 2 on the first 4 tasks of each suite.
+
+    python experiments/table1_validation.py [--episodes K] [--seed S] [--smoke] [--out DIR]
+"""
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from jaxcl.metadata import write_metadata
+from jaxcl.tasks import load_suite
+from jaxcl.validation.runner import validate_suite
+
+SUITES = {"spread": "spread-validation", "multiwalker": "multiwalker-validation"}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--smoke", action="store_true", help="2 episodes, 4 tasks per suite")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "table1")
+    args = ap.parse_args()
+    episodes = 2 if args.smoke else args.episodes
+    n_perm, n_boot = (500, 200) if args.smoke else (10000, 2000)
+    walls = {}
+    t_all = time.perf_counter()
+    for family, name in SUITES.items():
+        suite = load_suite(name)
+        if args.smoke:
+            suite = dataclasses.replace(suite, tasks=suite.tasks[:4])
+        t0 = time.perf_counter()
+        res = validate_suite(
+            suite, episodes, args.seed, args.out / family, n_permutations=n_perm, n_boot=n_boot
+        )[family]
+        walls[family] = time.perf_counter() - t0
+        rows = {r["metric"]: r["rho"] for r in res["rows"]}
+        print(
+            f"{name}: rho combined {rows['combined']:.3f}, entropy {rows['entropy']:.3f}, "
+            f"interference {rows['interference']:.3f}, agent count {rows['parameter']:.3f}, "
+            f"held-out {res['heldout']['rho']:.3f}; rollouts {res['rollout_s']:.1f} s, "
+            f"metric {res['metric_s']:.2f} s, wall {walls[family]:.1f} s",
+            flush=True,
+        )
+    write_metadata(
+        args.out / "metadata.json",
+        experiment="table1_validation",
+        seeds=[args.seed],
+        episodes=episodes,
+        smoke=args.smoke,
+        permutations=n_perm,
+        bootstrap=n_boot,
+        wall_s={**walls, "total": time.perf_counter() - t_all},
+    )
+
+
+if __name__ == "__main__":
+    main()

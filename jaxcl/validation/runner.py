@@ -1,0 +1,240 @@
+"""Suite-level pipeline: random-policy rollouts → metric scores → Table I, per family.
+
+This is the one place that joins the environments (:mod:`jaxcl.envs`), the metric
+(:mod:`jaxcl.metrics`) and the statistics (:mod:`jaxcl.validation.report`); ``jaxcl score
+--suite``, ``jaxcl validate`` and ``experiments/table1_validation.py`` all call it.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from jaxcl.envs import Trajectories, rollout
+from jaxcl.metrics import (
+    DEFAULT_ALPHA,
+    DEFAULT_THETA,
+    DEFAULT_WEIGHTS,
+    ComplexityScores,
+    coordination_complexity,
+)
+from jaxcl.tasks import Suite, Task, load_suite
+from jaxcl.validation.report import validate_table, write_validation_outputs
+
+_COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
+
+
+def score_tasks(
+    tasks: Sequence[Task],
+    episodes: int,
+    seed: int,
+    *,
+    progress: bool | None = None,
+    theta: float = DEFAULT_THETA,
+    alpha: float = DEFAULT_ALPHA,
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+) -> list[dict]:
+    """Rolls out ``episodes`` uniform-random episodes per task and scores them.
+
+    Every task uses the same ``seed`` (episode ``e`` of every task draws from
+    ``SeedSequence([seed, e])``, see :func:`jaxcl.envs.rollout`).
+
+    Args:
+        tasks: the tasks, any families.
+        episodes: ``K >= 1`` episodes per task.
+        seed: non-negative integer.
+        progress: tqdm bars over tasks and episodes; ``None`` = only when stdout is a terminal.
+        theta, alpha, weights: metric hyper-parameters.
+
+    Returns:
+        One record per task, in input order: ``{"name", "family", "n_agents", "n_goals",
+        "local_ratio", "episodes", "entropy": {"mean", "std"}, "interference": {…},
+        "goal_overlap": {…}, "combined": {…}, "random_return" (mean over episodes of the mean
+        per-agent return), "random_return_std", "random_success" (fraction of episodes),
+        "mean_length", "package_displacement" (MultiWalker mean; None for spread),
+        "rollout_s", "metric_s"}``.
+    """
+    show = sys.stdout.isatty() if progress is None else bool(progress)
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc="tasks", unit="task")
+    trajectories, rollout_s = [], []
+    for task in tasks:
+        t0 = time.perf_counter()
+        trajectories.append(rollout(task, episodes, seed, progress=show))
+        rollout_s.append(time.perf_counter() - t0)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+
+    t0 = time.perf_counter()
+    scores = score_many(tasks, trajectories, theta=theta, alpha=alpha, weights=weights)
+    metric_s = time.perf_counter() - t0
+
+    records = []
+    for task, traj, task_scores, t_roll in zip(tasks, trajectories, scores, rollout_s, strict=True):
+        per_agent = traj.returns.mean(axis=1)  # [B]: mean over the task's agents
+        disp = traj.package_displacement
+        rec = {
+            "name": task.name,
+            "family": task.family,
+            "n_agents": int(task.n_agents),
+            "n_goals": int(task.n_goals),
+            "local_ratio": float(task.local_ratio),
+            "episodes": int(episodes),
+        }
+        for key, values in zip(_COMPONENTS, task_scores, strict=True):
+            values = np.asarray(values, np.float64)
+            rec[key] = {"mean": float(values.mean()), "std": float(values.std())}
+        rec.update(
+            random_return=float(per_agent.mean()),
+            random_return_std=float(per_agent.std()),
+            random_success=float(np.mean(traj.success)),
+            mean_length=float(np.mean(traj.length)),
+            package_displacement=None if np.all(np.isnan(disp)) else float(np.nanmean(disp)),
+            rollout_s=t_roll,
+            # One batched call scores the whole suite; its time is shared out per episode.
+            metric_s=metric_s * len(traj.length) / sum(len(t.length) for t in trajectories),
+        )
+        records.append(rec)
+    return records
+
+
+def score_many(
+    tasks: Sequence[Task],
+    trajectories: Sequence[Trajectories],
+    *,
+    theta: float = DEFAULT_THETA,
+    alpha: float = DEFAULT_ALPHA,
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+) -> list[ComplexityScores]:
+    """Scores the trajectories of many tasks in **one** batched metric call.
+
+    Every task's ``[B_k, T_k, N_k, D]`` batch is padded with dead frames and dead agent slots
+    to the largest ``T`` and ``N`` (padding changes no score: dead slots are ignored) and
+    stacked, with per-episode ``n_goals`` and ``local_ratio``; so a whole suite compiles one
+    program instead of one per task shape.
+
+    Returns:
+        One :class:`~jaxcl.metrics.ComplexityScores` of ``[B_k]`` arrays per task.
+    """
+    if not trajectories:
+        return []
+    t_max = max(tr.positions.shape[1] for tr in trajectories)
+    n_max = max(tr.positions.shape[2] for tr in trajectories)
+    d = trajectories[0].positions.shape[3]
+    pos, alive, n_goals, lam = [], [], [], []
+    for task, tr in zip(tasks, trajectories, strict=True):
+        b, t, n, _ = tr.positions.shape
+        p = np.zeros((b, t_max, n_max, d), np.float32)
+        a = np.zeros((b, t_max, n_max), bool)
+        p[:, :t, :n] = tr.positions
+        a[:, :t, :n] = tr.alive
+        pos.append(p)
+        alive.append(a)
+        n_goals.append(np.full(b, task.n_goals))
+        lam.append(np.full(b, task.local_ratio))
+    scores = coordination_complexity(
+        np.concatenate(pos),
+        np.concatenate(alive),
+        n_goals=np.concatenate(n_goals),
+        local_ratio=np.concatenate(lam),
+        theta=theta,
+        alpha=alpha,
+        weights=weights,
+    )
+    out, start = [], 0
+    for tr in trajectories:
+        stop = start + tr.positions.shape[0]
+        out.append(ComplexityScores(*(np.asarray(v[start:stop]) for v in scores)))
+        start = stop
+    return out
+
+
+def validate_suite(
+    suite: str | Path | Suite,
+    episodes: int,
+    seed: int,
+    out_dir: str | Path,
+    *,
+    difficulty: str = "return",
+    progress: bool | None = None,
+    n_permutations: int = 10000,
+    n_boot: int = 2000,
+) -> dict[str, dict]:
+    """Table I of a suite, per family, written to disk.
+
+    Scores every task (:func:`score_tasks`), then for each family computes
+    :func:`~jaxcl.validation.report.validate_table` and writes ``validation.json``,
+    ``validation.md`` and ``validation.png``: into ``out_dir`` for a one-family suite, into
+    ``out_dir/<family>/`` otherwise.
+
+    Args:
+        suite: a built-in suite name, a TOML path, or a loaded :class:`~jaxcl.tasks.Suite`.
+        episodes: random-policy episodes per task.
+        seed: seed of rollouts, permutations and bootstrap.
+        out_dir: output directory (created).
+        difficulty: ``"return"`` (negated mean per-agent random return) or ``"success"``
+            (1 − random success rate).
+        progress: progress bars; ``None`` = only on a terminal.
+        n_permutations: permutations per p-value.
+        n_boot: bootstrap resamples per interval.
+
+    Returns:
+        ``{family: result}`` with each result as written to its ``validation.json``.
+
+    Raises:
+        ValueError: unknown suite, a family with fewer than 4 tasks, a non-writable ``out_dir``.
+    """
+    suite = suite if isinstance(suite, Suite) else load_suite(suite)
+    out_dir = Path(out_dir)
+    _check_writable(out_dir)
+    records = score_tasks(suite.tasks, episodes, seed, progress=progress)
+    results = {}
+    for family in suite.families:
+        fam_records = [r for r in records if r["family"] == family]
+        table = validate_table(
+            fam_records,
+            difficulty_key=difficulty,
+            seed=seed,
+            n_permutations=n_permutations,
+            n_boot=n_boot,
+        )
+        # validate_table keeps the metric/difficulty columns; keep the full records beside them.
+        extra = {r["name"]: r for r in fam_records}
+        for row in table["tasks"]:
+            rec = extra[row["name"]]
+            for key in ("random_return_std", "mean_length", "package_displacement", "rollout_s"):
+                row[key] = rec[key]
+            for key in _COMPONENTS:
+                row[f"{key}_std"] = rec[key]["std"]
+        result = {
+            "suite": suite.name,
+            "family": family,
+            "episodes": int(episodes),
+            "seed": int(seed),
+            **table,
+            "rollout_s": float(sum(r["rollout_s"] for r in fam_records)),
+            "metric_s": float(sum(r["metric_s"] for r in fam_records)),
+        }
+        target = out_dir if len(suite.families) == 1 else out_dir / family
+        write_validation_outputs(target, result)
+        results[family] = result
+    return results
+
+
+def _check_writable(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".jaxcl-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise ValueError(f"--out {out_dir}: not writable ({err.strerror or err})") from err
