@@ -251,12 +251,33 @@ class Validate:
         return 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Reproduce:
+    """Run the whole pipeline (score the curriculum pools, validate the metric on both
+    validation suites) and write DIR/report.md. With no flags: the quick size."""
+
+    quick: bool = True
+    """Small but real sizes (a few minutes on 2 CPU cores). This is the default."""
+    full: bool = False
+    """Paper-size protocol (50 episodes per task); overrides --quick."""
+    out: Path = Path("runs/reproduce")
+    """Output directory."""
+    seed: int = 0
+    """Seed of every rollout and statistic."""
+
+    def run(self) -> int:
+        from jaxcl.reproduce import FULL, QUICK, reproduce
+
+        reproduce(self.out, FULL if self.full else QUICK, self.seed)
+        return 0
+
+
 def _fmt(v, digits: int = 3) -> str:
     return "nan" if v is None or v != v else f"{v:.{digits}f}"
 
 
 #: Subcommand name -> dataclass with a ``run() -> int`` method.
-SUBCOMMANDS: dict[str, type] = {"score": Score, "validate": Validate}
+SUBCOMMANDS: dict[str, type] = {"score": Score, "validate": Validate, "reproduce": Reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

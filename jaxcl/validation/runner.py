@@ -195,7 +195,7 @@ def validate_suite(
     """
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
     out_dir = Path(out_dir)
-    _check_writable(out_dir)
+    ensure_writable_dir(out_dir)
     records = score_tasks(suite.tasks, episodes, seed, progress=progress)
     results = {}
     for family in suite.families:
@@ -230,7 +230,8 @@ def validate_suite(
     return results
 
 
-def _check_writable(out_dir: Path) -> None:
+def ensure_writable_dir(out_dir: Path) -> None:
+    """Creates ``out_dir`` and checks a file can be written there; ValueError naming it if not."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / ".jaxcl-write-test"

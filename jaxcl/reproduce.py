@@ -1,0 +1,182 @@
+"""``jaxcl reproduce``: the whole pipeline in one command, with a report.
+
+Stages (each writes under ``DIR``):
+
+1. ``pools/`` — score the built-in curriculum pools (random-policy rollouts + metric), the
+   ordering a complexity curriculum would use.
+2. ``table1/<family>/`` — validate the metric on both validation suites (the paper's Table I).
+3. ``report.md`` — what was run, with links and the headline numbers.
+
+The curriculum comparison (Tables II–III) joins this pipeline when the curriculum trainer lands
+(tracker issue 5); until then the report says so rather than printing placeholders.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from jaxcl.metadata import write_metadata
+from jaxcl.tasks import load_suite
+from jaxcl.validation.runner import ensure_writable_dir, score_tasks, validate_suite
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceSize:
+    """Sizes of one reproduce run."""
+
+    validation_episodes: int
+    pool_episodes: int
+    permutations: int
+    bootstrap: int
+
+
+QUICK = ReproduceSize(validation_episodes=5, pool_episodes=5, permutations=2000, bootstrap=1000)
+FULL = ReproduceSize(validation_episodes=50, pool_episodes=50, permutations=10000, bootstrap=2000)
+
+POOLS = ("spread-curriculum", "multiwalker-curriculum")
+VALIDATION = {"spread": "spread-validation", "multiwalker": "multiwalker-validation"}
+
+
+class _Stages:
+    """Prints ``[i/n] name`` with elapsed time, and a rough remaining-time estimate."""
+
+    def __init__(self, weights: dict[str, float]):
+        self.weights = weights
+        self.done = 0.0
+        self.t0 = time.perf_counter()
+        self.i = 0
+
+    def start(self, name: str) -> None:
+        self.i += 1
+        elapsed = time.perf_counter() - self.t0
+        eta = ""
+        if self.done > 0:
+            total = sum(self.weights.values())
+            eta = f", about {elapsed / self.done * (total - self.done):.0f} s left"
+        print(f"[{self.i}/{len(self.weights)}] {name} (elapsed {elapsed:.0f} s{eta})", flush=True)
+        self.current = name
+
+    def finish(self) -> None:
+        self.done += self.weights[self.current]
+
+
+def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -> Path:
+    """Runs every available stage and writes ``out_dir/report.md``.
+
+    Args:
+        out_dir: output directory (created; must be writable).
+        size: :data:`QUICK` (≈ a few minutes on 2 CPU cores) or :data:`FULL`.
+        seed: seed of every rollout and statistic.
+
+    Returns:
+        The path of ``report.md``.
+    """
+    out = Path(out_dir)
+    ensure_writable_dir(out)
+    t_start = time.perf_counter()
+    # Relative stage costs, from measured wall times of the quick size on 2 CPU cores.
+    stages = _Stages(
+        {"score curriculum pools": 1.0, **{f"validate {s}": 2.0 for s in VALIDATION.values()}}
+    )
+    progress = sys.stdout.isatty()
+
+    pool_rows = {}
+    stages.start("score curriculum pools")
+    for name in POOLS:
+        suite = load_suite(name)
+        records = score_tasks(suite.tasks, size.pool_episodes, seed, progress=progress)
+        (out / "pools").mkdir(parents=True, exist_ok=True)
+        (out / "pools" / f"{name}.json").write_text(
+            json.dumps(
+                {"suite": name, "episodes": size.pool_episodes, "seed": seed, "tasks": records},
+                indent=2,
+            )
+            + "\n"
+        )
+        pool_rows[name] = records
+    stages.finish()
+
+    tables = {}
+    for family, name in VALIDATION.items():
+        stages.start(f"validate {name}")
+        res = validate_suite(
+            name,
+            size.validation_episodes,
+            seed,
+            out / "table1" / family,
+            progress=progress,
+            n_permutations=size.permutations,
+            n_boot=size.bootstrap,
+        )
+        tables[family] = res[family]
+        stages.finish()
+
+    wall = time.perf_counter() - t_start
+    write_metadata(
+        out / "metadata.json",
+        command="jaxcl reproduce",
+        size=dataclasses.asdict(size),
+        seeds=[seed],
+        wall_s=wall,
+    )
+    report = out / "report.md"
+    report.write_text(_report(size, seed, pool_rows, tables, wall))
+    print(f"done in {wall:.0f} s; report: {report}")
+    return report
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None or v != v else f"{v:.3f}"
+
+
+def _report(size, seed, pool_rows, tables, wall) -> str:
+    lines = [
+        "# jaxcl reproduce",
+        "",
+        f"Seed {seed}; {size.validation_episodes} random-policy episodes per validation task, "
+        f"{size.pool_episodes} per pool task; {size.permutations} permutations, "
+        f"{size.bootstrap} bootstrap resamples; wall time {wall:.0f} s. Provenance: "
+        "[metadata.json](metadata.json).",
+        "",
+        "## Table I — does complexity predict random-policy difficulty?",
+        "",
+        "Difficulty = negated mean per-agent random-policy return. The paper reports ρ = 0.952 "
+        "(combined), 0.837 (entropy), 0.673 (interference), 0.412 (parameter); those are claims "
+        "under test, not targets.",
+        "",
+        "| family | combined ρ [95 % CI] | entropy ρ | interference ρ | agent count ρ | "
+        "held-out ρ | files |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for family, res in tables.items():
+        rows = {r["metric"]: r for r in res["rows"]}
+        c = rows["combined"]
+        lines.append(
+            f"| {family} | {_fmt(c['rho'])} [{_fmt(c['ci95'][0])}, {_fmt(c['ci95'][1])}] "
+            f"| {_fmt(rows['entropy']['rho'])} | {_fmt(rows['interference']['rho'])} "
+            f"| {_fmt(rows['parameter']['rho'])} | {_fmt(res['heldout']['rho'])} "
+            f"| [md](table1/{family}/validation.md), [png](table1/{family}/validation.png) |"
+        )
+    lines += ["", "## Curriculum pools ordered by complexity", ""]
+    for name, records in pool_rows.items():
+        lines += [
+            f"**{name}** ([json](pools/{name}.json)): "
+            + " → ".join(
+                f"{r['name']} ({r['combined']['mean']:.3f})"
+                for r in sorted(records, key=lambda r: r["combined"]["mean"])
+            ),
+            "",
+        ]
+    lines += [
+        "## Not yet in this pipeline",
+        "",
+        "The curriculum comparison (Tables II–III: complexity vs parameter vs random vs reverse "
+        "ordering with MADDPG) is not implemented yet (tracker issue 5); no numbers are shown "
+        "for it.",
+        "",
+    ]
+    return "\n".join(lines)
