@@ -8,13 +8,15 @@ as if every agent had its own optimiser (openai/maddpg).
 
 from __future__ import annotations
 
+import functools
+
 import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
 
 from jaxcl.maddpg.config import MADDPGConfig
-from jaxcl.maddpg.networks import Networks, Params, make_networks
+from jaxcl.maddpg.networks import Params, make_networks
 
 
 @flax.struct.dataclass
@@ -58,18 +60,10 @@ def make_optimizers(
     )
 
 
-def init_state(
-    config: MADDPGConfig, key: jax.Array, networks: Networks | None = None
-) -> MADDPGState:
-    """Fresh learner state; targets start as copies of the online networks.
-
-    Args:
-        config: the run's config.
-        key: a typed key from ``jax.random.key(seed)``.
-        networks: the run's networks (built from ``config`` when omitted).
-    """
-    nets = make_networks(config) if networks is None else networks
-    actor_params, critic_params = nets.init(key)
+@functools.partial(jax.jit, static_argnums=0)
+def _init_state(config: MADDPGConfig, key: jax.Array) -> MADDPGState:
+    # One compiled program per config (static, hashable) instead of op-by-op dispatch.
+    actor_params, critic_params = make_networks(config).init(key)
     actor_tx, critic_tx = make_optimizers(config)
     return MADDPGState(
         actor_params=actor_params,
@@ -80,3 +74,17 @@ def init_state(
         critic_opt_state=jax.vmap(critic_tx.init)(critic_params),
         step=jnp.zeros((), jnp.int32),
     )
+
+
+def init_state(config: MADDPGConfig, key: jax.Array) -> MADDPGState:
+    """Fresh learner state; targets start as copies of the online networks.
+
+    Args:
+        config: the run's config (static; the networks are built from it).
+        key: a typed key from ``jax.random.key(seed)``; split into actor and critic keys, then
+            into one key per agent slot.
+
+    Returns:
+        The state, every parameter / optimiser leaf ``[N, ...]``, ``step == 0``.
+    """
+    return _init_state(config, key)

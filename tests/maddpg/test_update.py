@@ -1,6 +1,8 @@
 """MADDPG losses and update: NumPy TD target, masking, zero gradients, padding invariance,
 soft targets, single trace, non-finite guard."""
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -23,59 +25,78 @@ def small_cfg(n_max=3, **kw):
     return MADDPGConfig.for_multiwalker(n_max=n_max, **{**SMALL, **kw})
 
 
-def losses_and_state(cfg, seed=0):
-    nets = make_networks(cfg)
-    return nets, make_losses(cfg, nets), init_state(cfg, jax.random.key(seed), nets)
+@functools.lru_cache
+def loss_fn(cfg):
+    """One jitted program: both losses, their aux and their gradients (compiles once per cfg)."""
+    losses = make_losses(cfg, make_networks(cfg))
+
+    @jax.jit
+    def f(st, batch):
+        (c, c_aux), c_g = jax.value_and_grad(losses.critic, has_aux=True)(
+            st.critic_params, st.target_actor_params, st.target_critic_params, batch)
+        (a, a_aux), a_g = jax.value_and_grad(losses.actor, has_aux=True)(
+            st.actor_params, st.critic_params, batch)
+        return c, c_aux, c_g, a, a_aux, a_g
+
+    return f
 
 
 # ---- hand-made tiny batch vs NumPy ------------------------------------------------------------
 
 
-def test_critic_and_actor_loss_match_numpy():
-    # Tiny problem: N = 2 slots, O = 3, A = 2, bounds [0, 1], hidden (4,), B = 3.
-    # Sample 2 has only agent 0 (agent 1 absent at o and o'), so slot 1 averages over 2 samples.
-    cfg = MADDPGConfig(n_max=2, obs_dim=3, act_dim=2, act_low=0.0, act_high=1.0, hidden=(4,),
-                       gamma=0.9, buffer_size=8, batch_size=3, learning_starts=3,
-                       actor_preact_reg=0.1)
-    nets, losses, st = losses_and_state(cfg, seed=3)
-    rng = np.random.default_rng(7)
-    mask = np.array([[1, 1], [1, 1], [1, 0]], bool)
-    obs = np.where(mask[..., None], rng.normal(size=(3, 2, 3)), 0).astype(np.float32)
-    nxt = np.where(mask[..., None], rng.normal(size=(3, 2, 3)), 0).astype(np.float32)
-    act = np.where(mask[..., None], rng.uniform(size=(3, 2, 2)), 0).astype(np.float32)
-    rew = np.where(mask, rng.normal(size=(3, 2)), 0).astype(np.float32)
-    done = np.array([[0, 0], [1, 0], [0, 1]], bool)
-    batch = Batch(obs, act, rew, nxt, done, mask, mask)
+SPREAD3 = MADDPGConfig.for_spread(3, 3, **SMALL)
+SPREAD5 = MADDPGConfig.for_spread(5, 4, **SMALL)
+B = 16  # every loss test uses this batch size, so each config compiles loss_fn once
 
-    def mu(params, i, o):  # a = 0.5 + 0.5 tanh(u) for bounds [0, 1]
-        u = np_mlp(slot(params, i), o)
+
+def test_critic_and_actor_loss_match_numpy():
+    # N = 3 slots, O = 19, A = 5, bounds [0, 1], B = 16. Presence varies per sample: agent 2 is
+    # absent from samples 0..5 (at o and o'), agent 1 leaves at o' in sample 7 (a fallen walker),
+    # so slot means run over different counts.
+    cfg = SPREAD3
+    st = init_state(cfg, jax.random.key(3))
+    rng = np.random.default_rng(7)
+    n, o, a = 3, cfg.obs_dim, cfg.act_dim
+    mask = np.ones((B, n), bool)
+    mask[:6, 2] = False
+    next_mask = mask.copy()
+    next_mask[7, 1] = False
+    obs = np.where(mask[..., None], rng.normal(size=(B, n, o)), 0).astype(np.float32)
+    nxt = np.where(next_mask[..., None], rng.normal(size=(B, n, o)), 0).astype(np.float32)
+    act = np.where(mask[..., None], rng.uniform(size=(B, n, a)), 0).astype(np.float32)
+    rew = np.where(mask, rng.normal(size=(B, n)), 0).astype(np.float32)
+    done = rng.random((B, n)) < 0.3
+    done[7, 1] = True
+    batch = Batch(obs, act, rew, nxt, done, mask, next_mask)
+    gamma, c = cfg.gamma, cfg.actor_preact_reg
+
+    def mu(params, i, x):  # a = 0.5 + 0.5 tanh(u) for bounds [0, 1]
+        u = np_mlp(slot(params, i), x)
         return 0.5 + 0.5 * np.tanh(u), u
 
-    def joint(o, a, m):  # per slot [flag, obs, act]; absent zero
-        return np.concatenate([np.concatenate([[float(m[j])], o[j] * m[j], a[j] * m[j]])
-                               for j in range(2)])
+    def joint(x, acts, m):  # per slot [flag, obs, act]; absent slots zero
+        return np.concatenate([np.concatenate([[float(m[j])], x[j] * m[j], acts[j] * m[j]])
+                               for j in range(n)])
 
-    want_c, want_a = np.zeros(2), np.zeros(2)
-    for i in range(2):
+    want_c, want_a = np.zeros(n), np.zeros(n)
+    for i in range(n):
         errs, objs = [], []
-        for b in range(3):
+        for b in range(B):
             if not mask[b, i]:
                 continue
-            a_next = np.stack([mu(st.target_actor_params, j, nxt[b, j])[0] for j in range(2)])
-            q_next = np_mlp(slot(st.target_critic_params, i), joint(nxt[b], a_next, mask[b]))[0]
-            y = rew[b, i] + 0.9 * (1.0 - done[b, i]) * q_next  # TD target
+            a_next = np.stack([mu(st.target_actor_params, j, nxt[b, j])[0] for j in range(n)])
+            q_next = np_mlp(slot(st.target_critic_params, i), joint(nxt[b], a_next, next_mask[b]))[0]
+            y = rew[b, i] + gamma * (1.0 - done[b, i]) * q_next  # TD target
             q = np_mlp(slot(st.critic_params, i), joint(obs[b], act[b], mask[b]))[0]
             errs.append((q - y) ** 2)
             a_i, u_i = mu(st.actor_params, i, obs[b, i])
             a_mix = act[b].astype(np.float64).copy()
             a_mix[i] = a_i  # only agent i's action replaced by its policy
             q_pi = np_mlp(slot(st.critic_params, i), joint(obs[b], a_mix, mask[b]))[0]
-            objs.append(-q_pi + 0.1 * np.mean(u_i**2))
+            objs.append(-q_pi + c * np.mean(u_i**2))
         want_c[i], want_a[i] = np.mean(errs), np.mean(objs)
 
-    c_loss, c_aux = losses.critic(st.critic_params, st.target_actor_params,
-                                  st.target_critic_params, batch)
-    a_loss, a_aux = losses.actor(st.actor_params, st.critic_params, batch)
+    c_loss, c_aux, _, a_loss, a_aux, _ = loss_fn(cfg)(st, batch)
     np.testing.assert_allclose(c_aux.loss_per_slot, want_c, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(a_aux.loss_per_slot, want_a, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(c_loss, want_c.sum(), rtol=1e-5)
@@ -96,21 +117,18 @@ def assert_slots_zero(grads, slots, nonzero_slots):
 
 @pytest.mark.parametrize("poison", [False, True])
 def test_padded_slots_get_exactly_zero_gradient(poison):
-    cfg = small_cfg(n_max=4)
-    _, losses, st = losses_and_state(cfg)
-    batch = random_batch(cfg, 8, n_real=2)
+    cfg = SPREAD5
+    st = init_state(cfg, jax.random.key(0))
+    batch = random_batch(cfg, B, n_real=2)
     if poison:  # whatever a padded slot holds, NaN included, must not leak
         batch = batch._replace(
             obs=batch.obs.copy(), next_obs=batch.next_obs.copy(), rewards=batch.rewards.copy(),
             actions=batch.actions.copy())
         for arr in (batch.obs, batch.next_obs, batch.actions, batch.rewards):
             arr[:, 2:] = np.nan
-    c_loss, c_grads = jax.grad(losses.critic, has_aux=True)(
-        st.critic_params, st.target_actor_params, st.target_critic_params, batch), None
-    c_grads, c_aux = c_loss
-    a_grads, a_aux = jax.grad(losses.actor, has_aux=True)(st.actor_params, st.critic_params, batch)
-    assert_slots_zero(c_grads, [2, 3], [0, 1])
-    assert_slots_zero(a_grads, [2, 3], [0, 1])
+    _, c_aux, c_grads, _, a_aux, a_grads = loss_fn(cfg)(st, batch)
+    assert_slots_zero(c_grads, [2, 3, 4], [0, 1])
+    assert_slots_zero(a_grads, [2, 3, 4], [0, 1])
     assert np.all(np.isfinite(c_aux.loss_per_slot)) and np.all(np.isfinite(a_aux.loss_per_slot))
     np.testing.assert_array_equal(c_aux.loss_per_slot[2:], 0.0)
 
@@ -159,7 +177,7 @@ def test_padding_does_not_change_real_losses():
     # Same 2-agent / 2-landmark spread task laid out with (n_max, l_max) = (3, 3) and (5, 4);
     # the n_max = 5 run gets the n_max = 3 params in its real slots and random params elsewhere.
     rng = np.random.default_rng(0)
-    b, n, m = 16, 2, 2
+    b, n, m = B, 2, 2
 
     def raw_obs():  # [B, N, 4 + 2M + 4(N-1)] with the comm channel zero
         x = rng.normal(size=(b, n, 4 + 2 * m + 2 * (n - 1))).astype(np.float32)
@@ -170,7 +188,7 @@ def test_padding_does_not_change_real_losses():
     rew = rng.normal(size=(b, n)).astype(np.float32)
     done = rng.random((b, n)) < 0.3
     out = {}
-    cfgs = {3: MADDPGConfig.for_spread(3, 3, **SMALL), 5: MADDPGConfig.for_spread(5, 4, **SMALL)}
+    cfgs = {3: SPREAD3, 5: SPREAD5}
     states = {k: init_state(c, jax.random.key(k)) for k, c in cfgs.items()}
     states[5] = _embed_state(states[3], states[5], cfgs[3], cfgs[5], spread_slot_embedding(3, 3, 5, 4))
     for k, cfg in cfgs.items():
@@ -179,11 +197,7 @@ def test_padding_does_not_change_real_losses():
         mask = np.broadcast_to(np.arange(k) < n, (b, k))
         batch = Batch(spread_slot_obs(raw, n, m, k, l_max), pad(act), pad(rew),
                       spread_slot_obs(raw_next, n, m, k, l_max), pad(done), mask, mask)
-        losses = make_losses(cfg, make_networks(cfg))
-        st = states[k]
-        _, c_aux = losses.critic(st.critic_params, st.target_actor_params,
-                                 st.target_critic_params, batch)
-        _, a_aux = losses.actor(st.actor_params, st.critic_params, batch)
+        _, c_aux, _, _, a_aux, _ = loss_fn(cfg)(states[k], batch)
         out[k] = (np.asarray(c_aux.loss_per_slot[:n]), np.asarray(a_aux.loss_per_slot[:n]),
                   np.asarray(c_aux.q_mean[:n]))
     for x3, x5 in zip(out[3], out[5]):
@@ -209,20 +223,23 @@ def test_soft_update_math():
 
 @pytest.fixture(scope="module")
 def upd():
+    # Every test below goes through this one jitted update, which may trace only once.
     cfg = small_cfg(n_max=3)
-    return cfg, make_update(cfg), init_state(cfg, jax.random.key(0))
+    update = jax.jit(chex.assert_max_traces(make_update(cfg, jit=False), n=1))
+    yield cfg, update, init_state(cfg, jax.random.key(0))
+    chex.clear_trace_counter()
 
 
 def test_update_traces_once_across_tasks(upd):
     cfg, update, st = upd
-    traced = jax.jit(chex.assert_max_traces(make_update(cfg, jit=False), n=1))
     key = jax.random.key(1)
-    for seed, n_real in enumerate([3, 1, 2, 3]):  # different tasks, same n_max
-        batch = random_batch(cfg, cfg.batch_size, n_real, seed=seed)
+    for seed, n_real in enumerate([3, 1, 2, 3]):  # different tasks (agent counts), same n_max
+        batch = random_batch(cfg, cfg.batch_size, n_real, seed=seed, next_n_real=max(n_real - 1, 1))
         st, m = update(st, batch, key)
-        traced(st, batch, key)
-    assert update._cache_size() == 1
-    chex.clear_trace_counter()
+        assert not bool(m.nonfinite)
+    assert int(st.step) == 4
+    # The production entry point is jax.jit of the same function.
+    assert hasattr(make_update(cfg), "lower")
 
 
 def test_update_shapes_metrics_and_target_math(upd):
