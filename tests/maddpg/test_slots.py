@@ -52,8 +52,20 @@ def test_real_n3_hand_parsed():
     lm = [x.state.p_pos for x in w.landmarks]
     # Agent 1, by hand: [vel(2), pos(2), (1, L0-p1), (1, L1-p1), (1, L2-p1), (1, p0-p1), (1, p2-p1)]
     want = np.concatenate(
-        [w.agents[1].state.p_vel, p[1], [1], lm[0] - p[1], [1], lm[1] - p[1], [1], lm[2] - p[1],
-         [1], p[0] - p[1], [1], p[2] - p[1]]
+        [
+            w.agents[1].state.p_vel,
+            p[1],
+            [1],
+            lm[0] - p[1],
+            [1],
+            lm[1] - p[1],
+            [1],
+            lm[2] - p[1],
+            [1],
+            p[0] - p[1],
+            [1],
+            p[2] - p[1],
+        ]
     )
     np.testing.assert_allclose(s[1], want, atol=1e-6)
     assert np.any(s[:, 0:2] != 0), "velocities should be non-zero after a few steps"

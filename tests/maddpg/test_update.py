@@ -33,9 +33,11 @@ def loss_fn(cfg):
     @jax.jit
     def f(st, batch):
         (c, c_aux), c_g = jax.value_and_grad(losses.critic, has_aux=True)(
-            st.critic_params, st.target_actor_params, st.target_critic_params, batch)
+            st.critic_params, st.target_actor_params, st.target_critic_params, batch
+        )
         (a, a_aux), a_g = jax.value_and_grad(losses.actor, has_aux=True)(
-            st.actor_params, st.critic_params, batch)
+            st.actor_params, st.critic_params, batch
+        )
         return c, c_aux, c_g, a, a_aux, a_g
 
     return f
@@ -75,8 +77,9 @@ def test_critic_and_actor_loss_match_numpy():
         return 0.5 + 0.5 * np.tanh(u), u
 
     def joint(x, acts, m):  # per slot [flag, obs, act]; absent slots zero
-        return np.concatenate([np.concatenate([[float(m[j])], x[j] * m[j], acts[j] * m[j]])
-                               for j in range(n)])
+        return np.concatenate(
+            [np.concatenate([[float(m[j])], x[j] * m[j], acts[j] * m[j]]) for j in range(n)]
+        )
 
     want_c, want_a = np.zeros(n), np.zeros(n)
     for i in range(n):
@@ -85,7 +88,9 @@ def test_critic_and_actor_loss_match_numpy():
             if not mask[b, i]:
                 continue
             a_next = np.stack([mu(st.target_actor_params, j, nxt[b, j])[0] for j in range(n)])
-            q_next = np_mlp(slot(st.target_critic_params, i), joint(nxt[b], a_next, next_mask[b]))[0]
+            q_next = np_mlp(slot(st.target_critic_params, i), joint(nxt[b], a_next, next_mask[b]))[
+                0
+            ]
             y = rew[b, i] + gamma * (1.0 - done[b, i]) * q_next  # TD target
             q = np_mlp(slot(st.critic_params, i), joint(obs[b], act[b], mask[b]))[0]
             errs.append((q - y) ** 2)
@@ -110,8 +115,10 @@ def assert_slots_zero(grads, slots, nonzero_slots):
     for leaf in jax.tree.leaves(grads):
         for i in slots:
             assert np.all(np.asarray(leaf[i]) == 0.0), "padded slot got a gradient"
-    total = {i: sum(float(jnp.sum(jnp.abs(leaf[i]))) for leaf in jax.tree.leaves(grads))
-             for i in nonzero_slots}
+    total = {
+        i: sum(float(jnp.sum(jnp.abs(leaf[i]))) for leaf in jax.tree.leaves(grads))
+        for i in nonzero_slots
+    }
     assert all(v > 0 for v in total.values()), total
 
 
@@ -122,8 +129,11 @@ def test_padded_slots_get_exactly_zero_gradient(poison):
     batch = random_batch(cfg, B, n_real=2)
     if poison:  # whatever a padded slot holds, NaN included, must not leak
         batch = batch._replace(
-            obs=batch.obs.copy(), next_obs=batch.next_obs.copy(), rewards=batch.rewards.copy(),
-            actions=batch.actions.copy())
+            obs=batch.obs.copy(),
+            next_obs=batch.next_obs.copy(),
+            rewards=batch.rewards.copy(),
+            actions=batch.actions.copy(),
+        )
         for arr in (batch.obs, batch.next_obs, batch.actions, batch.rewards):
             arr[:, 2:] = np.nan
     _, c_aux, c_grads, _, a_aux, a_grads = loss_fn(cfg)(st, batch)
@@ -139,8 +149,13 @@ def _embed_state(st3, st5, cfg3, cfg5, obs_emb):
     a = cfg3.act_dim
     d3, d5 = cfg3.critic_slot_dim, cfg5.critic_slot_dim
     crit_emb = np.concatenate(
-        [np.concatenate([[j * d5], j * d5 + 1 + obs_emb, j * d5 + 1 + cfg5.obs_dim + np.arange(a)])
-         for j in range(3)])
+        [
+            np.concatenate(
+                [[j * d5], j * d5 + 1 + obs_emb, j * d5 + 1 + cfg5.obs_dim + np.arange(a)]
+            )
+            for j in range(3)
+        ]
+    )
     assert crit_emb.shape == (3 * d3,)
 
     def actor(p3, p5):
@@ -190,16 +205,31 @@ def test_padding_does_not_change_real_losses():
     out = {}
     cfgs = {3: SPREAD3, 5: SPREAD5}
     states = {k: init_state(c, jax.random.key(k)) for k, c in cfgs.items()}
-    states[5] = _embed_state(states[3], states[5], cfgs[3], cfgs[5], spread_slot_embedding(3, 3, 5, 4))
+    states[5] = _embed_state(
+        states[3], states[5], cfgs[3], cfgs[5], spread_slot_embedding(3, 3, 5, 4)
+    )
     for k, cfg in cfgs.items():
         l_max = 3 if k == 3 else 4
-        pad = lambda x: np.concatenate([x, np.zeros((b, k - n, *x.shape[2:]), x.dtype)], axis=1)
+
+        def pad(x, k=k):
+            return np.concatenate([x, np.zeros((b, k - n, *x.shape[2:]), x.dtype)], axis=1)
+
         mask = np.broadcast_to(np.arange(k) < n, (b, k))
-        batch = Batch(spread_slot_obs(raw, n, m, k, l_max), pad(act), pad(rew),
-                      spread_slot_obs(raw_next, n, m, k, l_max), pad(done), mask, mask)
+        batch = Batch(
+            spread_slot_obs(raw, n, m, k, l_max),
+            pad(act),
+            pad(rew),
+            spread_slot_obs(raw_next, n, m, k, l_max),
+            pad(done),
+            mask,
+            mask,
+        )
         _, c_aux, _, _, a_aux, _ = loss_fn(cfg)(states[k], batch)
-        out[k] = (np.asarray(c_aux.loss_per_slot[:n]), np.asarray(a_aux.loss_per_slot[:n]),
-                  np.asarray(c_aux.q_mean[:n]))
+        out[k] = (
+            np.asarray(c_aux.loss_per_slot[:n]),
+            np.asarray(a_aux.loss_per_slot[:n]),
+            np.asarray(c_aux.q_mean[:n]),
+        )
     for x3, x5 in zip(out[3], out[5]):
         np.testing.assert_allclose(x5, x3, rtol=1e-5, atol=1e-5)
     assert np.all(out[3][0] > 0)
@@ -261,14 +291,19 @@ def test_update_shapes_metrics_and_target_math(upd):
 def test_update_leaves_padded_slots_untouched(upd):
     cfg, update, st0 = upd
     st1, _ = update(st0, random_batch(cfg, cfg.batch_size, 2, seed=1), jax.random.key(0))
-    for old, new in [(st0.actor_params, st1.actor_params), (st0.critic_params, st1.critic_params),
-                     (st0.target_actor_params, st1.target_actor_params),
-                     (st0.actor_opt_state, st1.actor_opt_state),
-                     (st0.critic_opt_state, st1.critic_opt_state)]:
+    for old, new in [
+        (st0.actor_params, st1.actor_params),
+        (st0.critic_params, st1.critic_params),
+        (st0.target_actor_params, st1.target_actor_params),
+        (st0.actor_opt_state, st1.actor_opt_state),
+        (st0.critic_opt_state, st1.critic_opt_state),
+    ]:
         for a, b in zip(jax.tree.leaves(old), jax.tree.leaves(new)):
             np.testing.assert_array_equal(a[2], b[2])
-    assert not np.array_equal(st0.actor_params["params"]["Dense_0"]["kernel"][0],
-                              st1.actor_params["params"]["Dense_0"]["kernel"][0])
+    assert not np.array_equal(
+        st0.actor_params["params"]["Dense_0"]["kernel"][0],
+        st1.actor_params["params"]["Dense_0"]["kernel"][0],
+    )
 
 
 def test_nonfinite_loss_is_flagged_and_not_applied(upd):
