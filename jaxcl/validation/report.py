@@ -229,7 +229,8 @@ def _markdown(result: Mapping) -> str:
         lines.append("Fitted weights over folds, mean [min, max]: " + ", ".join(parts) + ".")
     lines += [
         "",
-        "In-sample rows above use the fixed weights (0.4, 0.3, 0.3); the held-out ρ refits the "
+        "The rows above are in-sample: the combined row uses each task's C as scored (the "
+        "metric's weights, (0.4, 0.3, 0.3) by default), nothing fitted. The held-out ρ refits the "
         "weights without each task in turn and scores that task with them.",
         "",
         "| task | N | H | I | O | C | random return | random success | difficulty |"

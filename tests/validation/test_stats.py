@@ -38,6 +38,7 @@ def test_spearman_hand_cases():
     assert spearman([10, 20, 20, 30], [1, 2, 3, 4]) == pytest.approx(np.sqrt(0.9), abs=1e-12)
 
 
+@pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")
 @pytest.mark.parametrize("ties", [False, True])
 def test_spearman_matches_scipy_on_random_inputs(ties):
     rng = np.random.default_rng(1 + ties)
@@ -114,15 +115,18 @@ def test_permutation_pvalue_matches_exact_enumeration_n5():
 
 
 def test_permutation_pvalue_matches_scipy_permutation_test_with_ties():
-    x = np.array([0.3, 1.2, 0.9, 2.5, 2.0, 3.1, 2.2])
-    y = np.array([1.0, 2.0, 1.0, 3.0, 2.0, 4.0, 3.0])  # ties in y
+    x = np.array([0.3, 1.2, 0.9, 2.5, 3.1, 2.2])
+    y = np.array([1.0, 2.0, 1.0, 3.0, 2.0, 3.0])  # ties in y
+    # One-sample "pairings" form (scipy's correlation recipe): permuting x against a fixed y
+    # enumerates all 6! = 720 pairings exactly; passing (x, y) would permute both, (6!)² draws.
     ref = scipy.stats.permutation_test(
-        (x, y),
-        lambda a, b: abs(scipy.stats.spearmanr(a, b).statistic),
+        (x,),
+        lambda a: abs(scipy.stats.spearmanr(a, y).statistic),
         permutation_type="pairings",
         alternative="greater",
-        n_resamples=np.inf,  # exact: all 7! = 5040 pairings
+        n_resamples=np.inf,
     ).pvalue
+    assert 0.01 < ref < 0.5  # a non-trivial p-value, so the comparison has teeth
     n = 20000
     p = permutation_pvalue(x, y, n_permutations=n, rng=3)
     assert abs(p - ref) < 4 * np.sqrt(ref * (1 - ref) / n) + 1e-3
