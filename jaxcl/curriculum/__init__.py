@@ -1,0 +1,37 @@
+"""Curricula over task pools: orderings, the scheduler, completion rate (DESIGN.md §5).
+
+* :func:`order_tasks` — order a pool of :class:`PoolEntry` ``(name, n_agents, complexity)`` for a
+  strategy in :data:`STRATEGIES` (``complexity``, ``parameter``, ``reverse``, ``random``,
+  ``target``); :func:`pool_from_scores` builds the pool from ``jaxcl score`` records.
+* :class:`CurriculumScheduler` with :class:`SchedulerConfig` — the task of every training episode,
+  advancing on a windowed success rate ``> threshold`` or a timeout, emitting :class:`Event`;
+  JSON-serialisable state for checkpoints and bit-exact resume.
+* :func:`completion_rate` — fraction of the pool whose evaluated success rate is ``> threshold``.
+
+Imports nothing from ``jaxcl.envs`` or ``jaxcl.maddpg`` (DESIGN.md §7).
+"""
+
+from jaxcl.curriculum.completion import completion_rate
+from jaxcl.curriculum.orderings import (
+    STRATEGIES,
+    PoolEntry,
+    as_pool,
+    check_strategy,
+    order_tasks,
+    pool_from_scores,
+)
+from jaxcl.curriculum.scheduler import STATE_VERSION, CurriculumScheduler, Event, SchedulerConfig
+
+__all__ = [
+    "STATE_VERSION",
+    "STRATEGIES",
+    "CurriculumScheduler",
+    "Event",
+    "PoolEntry",
+    "SchedulerConfig",
+    "as_pool",
+    "check_strategy",
+    "completion_rate",
+    "order_tasks",
+    "pool_from_scores",
+]
