@@ -7,8 +7,8 @@ random batch (positions U(-1, 1)^2, 90 % of slots alive) in the same process.
 impls:
   jaxcl        the public entry point `coordination_complexity` on NumPy input: host validation,
                bucket padding, transfer and the jitted batch-minor kernel (what a user gets).
-  jaxcl_kernel `batch_scores_jit` on the whole batch already on the device (no validation, no
-               chunking).
+  jaxcl_kernel `batch_scores_minor_jit` on the whole batch, already batch-minor and on the
+               device (no validation, no transpose, no chunking): the kernel's own speed.
   numpy        a vectorised NumPy implementation ([b, T, N, N] broadcasting in chunks of episodes).
   loops        the loop-based reference of tests/metrics/reference.py; timed on at most
                LOOP_EPISODES episodes and reported per trajectory (`measured_episodes`).
@@ -131,8 +131,8 @@ def main():
                 for x in (pos, alive, ng.astype(np.float32), lam.astype(np.float32))
             ]
             kargs = (*dev, jnp.float32(0.5), jnp.float32(2.0), jnp.asarray([0.4, 0.3, 0.3]))
-            jax.block_until_ready(batched.batch_scores_jit(*kargs))
-            ts = timed(lambda: jax.block_until_ready(batched.batch_scores_jit(*kargs)), reps)
+            jax.block_until_ready(batched.batch_scores_minor_jit(*kargs))
+            ts = timed(lambda: jax.block_until_ready(batched.batch_scores_minor_jit(*kargs)), reps)
             emit("jaxcl_kernel", b, t, n, ts, b)
 
             want = np.asarray(

@@ -124,7 +124,8 @@ def graph_entropy(weights: jax.Array) -> jax.Array:
     positive = q > 0
     # Double where: log2 of a safe value, so the gradient stays finite where q == 0.
     q_safe = jnp.where(positive, q, 1.0)
-    return -jnp.sum(jnp.where(positive, q_safe * jnp.log2(q_safe), 0.0))
+    # 0 - x, not -x: a single-edge graph gives +0.0, not -0.0.
+    return 0.0 - jnp.sum(jnp.where(positive, q_safe * jnp.log2(q_safe), 0.0))
 
 
 def nearest_neighbour_distance(positions: jax.Array, alive: jax.Array):

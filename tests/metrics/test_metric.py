@@ -331,7 +331,7 @@ def test_batched_kernel_gradients_are_finite(monkeypatch, unroll_max):
 def test_sweeping_theta_alpha_weights_does_not_recompile():
     pos, alive = _batch(np.random.default_rng(9), b=16)
     coordination_complexity(pos, alive, n_goals=2, local_ratio=0.5)
-    before = batched.batch_scores_jit._cache_size()
+    before = batched.batch_scores_minor_jit._cache_size()
     seen = set()
     for theta, alpha, w in [
         (0.1, 1.0, (1, 0, 0)),
@@ -345,7 +345,7 @@ def test_sweeping_theta_alpha_weights_does_not_recompile():
                 ).combined[0]
             )
         )
-    assert batched.batch_scores_jit._cache_size() == before
+    assert batched.batch_scores_minor_jit._cache_size() == before
     assert len(seen) == 3  # the sweep really changed the result
 
 
