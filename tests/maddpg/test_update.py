@@ -289,7 +289,10 @@ def test_update_shapes_metrics_and_target_math(upd):
 
 
 def test_update_leaves_padded_slots_untouched(upd):
-    cfg, update, st0 = upd
+    cfg, update, st = upd
+    # Slot 2 is real in the first update (so it has Adam momentum and target != online), then
+    # padded: its params, targets and optimiser state must not move (momentum would move them).
+    st0, _ = update(st, random_batch(cfg, cfg.batch_size, 3, seed=0), jax.random.key(0))
     st1, _ = update(st0, random_batch(cfg, cfg.batch_size, 2, seed=1), jax.random.key(0))
     for old, new in [
         (st0.actor_params, st1.actor_params),
