@@ -44,7 +44,7 @@ def main():
             f"{name}: rho combined {rows['combined']:.3f}, entropy {rows['entropy']:.3f}, "
             f"interference {rows['interference']:.3f}, agent count {rows['parameter']:.3f}, "
             f"held-out {res['heldout']['rho']:.3f}; rollouts {res['rollout_s']:.1f} s, "
-            f"metric {res['metric_s']:.2f} s, wall {walls[family]:.1f} s",
+            f"metric {res['metric_s']:.2f} s (compiled: {res['metric_steady_s']:.3f} s), wall {walls[family]:.1f} s",
             flush=True,
         )
     write_metadata(

@@ -56,7 +56,8 @@ def score_tasks(
         "goal_overlap": {…}, "combined": {…}, "random_return" (mean over episodes of the mean
         per-agent return), "random_return_std", "random_success" (fraction of episodes),
         "mean_length", "package_displacement" (MultiWalker mean; None for spread),
-        "rollout_s", "metric_s"}``.
+        "rollout_s", "metric_s" (first call, with compilation), "metric_steady_s" (compiled)}``;
+        the suite is scored in one metric call whose time is shared out per episode.
     """
     show = sys.stdout.isatty() if progress is None else bool(progress)
     bar = None
@@ -77,11 +78,16 @@ def score_tasks(
     t0 = time.perf_counter()
     scores = score_many(tasks, trajectories, theta=theta, alpha=alpha, weights=weights)
     metric_s = time.perf_counter() - t0
+    # Again, compiled: the steady-state cost (the first call above includes XLA compilation).
+    t0 = time.perf_counter()
+    score_many(tasks, trajectories, theta=theta, alpha=alpha, weights=weights)
+    metric_steady_s = time.perf_counter() - t0
 
     records = []
     for task, traj, task_scores, t_roll in zip(tasks, trajectories, scores, rollout_s, strict=True):
         per_agent = traj.returns.mean(axis=1)  # [B]: mean over the task's agents
         disp = traj.package_displacement
+        share = len(traj.length) / sum(len(tr.length) for tr in trajectories)
         rec = {
             "name": task.name,
             "family": task.family,
@@ -101,7 +107,8 @@ def score_tasks(
             package_displacement=None if np.all(np.isnan(disp)) else float(np.nanmean(disp)),
             rollout_s=t_roll,
             # One batched call scores the whole suite; its time is shared out per episode.
-            metric_s=metric_s * len(traj.length) / sum(len(t.length) for t in trajectories),
+            metric_s=metric_s * share,
+            metric_steady_s=metric_steady_s * share,
         )
         records.append(rec)
     return records
@@ -223,6 +230,7 @@ def validate_suite(
             **table,
             "rollout_s": float(sum(r["rollout_s"] for r in fam_records)),
             "metric_s": float(sum(r["metric_s"] for r in fam_records)),
+            "metric_steady_s": float(sum(r["metric_steady_s"] for r in fam_records)),
         }
         target = out_dir if len(suite.families) == 1 else out_dir / family
         write_validation_outputs(target, result)
