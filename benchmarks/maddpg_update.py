@@ -4,7 +4,9 @@ Usage: python benchmarks/maddpg_update.py [--n-max 3] [--batch 64] [--blocks 7] 
        [--grid]   (``--grid``: N ∈ {3, 6} × batch ∈ {64, 1024}, one JSON line each)
 
 Spread shapes (``l_max = n_max``). Each timed block runs ``--block`` updates back to back on
-device-resident batches and blocks on the result; the median block rate is reported. FIELD-NOTES:
+device-resident batches and blocks on the result; the median block rate is reported, for the
+plain jitted update (``updates_per_s``) and the state-donating one (``updates_per_s_donated``).
+``loadavg_1min`` records how busy the (shared) machine was. FIELD-NOTES:
 a plain jitted JAX update ≈ 340 updates/s at N = 3, batch 64 on the 2-core dev machine.
 """
 
@@ -39,45 +41,53 @@ def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
             mask,
         )
     batches = [jax.device_put(buf.sample(rng, batch)) for _ in range(8)]
-    update = make_update(cfg)
-    state = init_state(cfg, jax.random.key(0))
     key = jax.random.key(1)
-    t0 = time.perf_counter()
-    state, m = update(state, batches[0], key)
-    jax.block_until_ready(state)
-    compile_s = time.perf_counter() - t0
-    for i in range(20):  # warm-up
-        state, m = update(state, batches[i % 8], key)
-    jax.block_until_ready(state)
-    rates = []
-    for _ in range(blocks):
+    # Both variants are timed in interleaved blocks, so load from other processes hits both alike.
+    variants = {"plain": make_update(cfg), "donated": make_update(cfg, donate_state=True)}
+    states, compile_s = {}, {}
+    for name, update in variants.items():
+        state = init_state(cfg, jax.random.key(0))
         t0 = time.perf_counter()
-        for i in range(block):
-            state, m = update(state, batches[i % 8], key)
+        state, m = update(state, batches[0], key)
         jax.block_until_ready(state)
-        rates.append(block / (time.perf_counter() - t0))
+        compile_s[name] = round(time.perf_counter() - t0, 2)
+        for i in range(20):  # warm-up
+            state, m = update(state, batches[i % 8], key)
+        states[name] = jax.block_until_ready(state)
+    rates = {name: [] for name in variants}
+    for _ in range(blocks):
+        for name, update in variants.items():
+            state = states[name]
+            t0 = time.perf_counter()
+            for i in range(block):
+                state, m = update(state, batches[i % 8], key)
+            states[name] = jax.block_until_ready(state)
+            rates[name].append(block / (time.perf_counter() - t0))
     flops = None
     try:
-        cost = update.lower(state, batches[0], key).compile().cost_analysis()
+        lowered = variants["plain"].lower(states["plain"], batches[0], key)
+        cost = lowered.compile().cost_analysis()
         cost = cost[0] if isinstance(cost, list) else cost
         flops = float(cost.get("flops", 0.0)) or None
     except Exception:  # cost analysis is best-effort, backend dependent
         pass
-    med = statistics.median(rates)
+    med = {name: statistics.median(r) for name, r in rates.items()}
     return {
         "benchmark": "maddpg_update",
         "n_max": n_max,
         "batch": batch,
         "hidden": list(cfg.hidden),
-        "updates_per_s": round(med, 1),
-        "updates_per_s_min": round(min(rates), 1),
-        "updates_per_s_max": round(max(rates), 1),
+        "updates_per_s": round(med["plain"], 1),
+        "updates_per_s_min": round(min(rates["plain"]), 1),
+        "updates_per_s_max": round(max(rates["plain"]), 1),
+        "updates_per_s_donated": round(med["donated"], 1),
         "blocks": blocks,
         "block": block,
-        "compile_s": round(compile_s, 2),
+        "compile_s": compile_s["plain"],
         "mflop_per_update": None if flops is None else round(flops / 1e6, 1),
-        "gflop_per_s": None if flops is None else round(flops * med / 1e9, 1),
+        "gflop_per_s": None if flops is None else round(flops * med["plain"] / 1e9, 1),
         "nonfinite": bool(m.nonfinite),
+        "loadavg_1min": round(os.getloadavg()[0], 2),
         "device": str(jax.devices()[0]),
         "cpu_count": os.cpu_count(),
         "jax": jax.__version__,

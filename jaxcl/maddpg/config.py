@@ -94,6 +94,9 @@ class MADDPGConfig:
     """Gradient updates per round (choice: 1)."""
 
     def __post_init__(self) -> None:
+        # A list would make the config unhashable (it is a static jit argument).
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+
         def bad(name: str, why: str) -> ValueError:
             return ValueError(f"MADDPGConfig.{name}: {why}, got {getattr(self, name)!r}")
 
@@ -104,7 +107,7 @@ class MADDPGConfig:
             raise bad("act_low", "action bounds must be finite")
         if not self.act_low < self.act_high:
             raise bad("act_high", f"expected act_high > act_low = {self.act_low}")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+        if not self.hidden or any(h < 1 for h in self.hidden):
             raise bad("hidden", "expected a non-empty tuple of widths >= 1")
         if self.batch_size > self.buffer_size:
             raise bad("batch_size", f"expected <= buffer_size = {self.buffer_size}")

@@ -192,7 +192,11 @@ def _all_finite(tree) -> jax.Array:
 
 
 def make_update(
-    config: MADDPGConfig, networks: Networks | None = None, *, jit: bool = True
+    config: MADDPGConfig,
+    networks: Networks | None = None,
+    *,
+    jit: bool = True,
+    donate_state: bool = False,
 ) -> Callable[[MADDPGState, Batch, jax.Array], tuple[MADDPGState, UpdateMetrics]]:
     """Builds ``update(state, batch, key) -> (state, metrics)`` for every agent slot at once.
 
@@ -205,6 +209,9 @@ def make_update(
         config: the run's config (static: shapes, γ, τ, optimiser settings).
         networks: the run's networks (built from ``config`` when omitted).
         jit: return the ``jax.jit``-compiled function (default) or the plain one.
+        donate_state: donate the input state's buffers to the output (≈ 10 % faster on CPU).
+            The caller must then never touch the state it passed in again — in particular, a
+            checkpoint save must have copied it to host before the next update.
 
     Returns:
         ``update``; its inputs are ``state`` (:class:`MADDPGState`), ``batch`` (:class:`Batch`,
@@ -246,20 +253,6 @@ def make_update(
             critic_opt_state=c_opt,
             step=state.step,
         )
-        new = MADDPGState(
-            actor_params=select_slots(active, new.actor_params, state.actor_params),
-            critic_params=select_slots(active, new.critic_params, state.critic_params),
-            target_actor_params=select_slots(
-                active, new.target_actor_params, state.target_actor_params
-            ),
-            target_critic_params=select_slots(
-                active, new.target_critic_params, state.target_critic_params
-            ),
-            actor_opt_state=select_slots(active, new.actor_opt_state, state.actor_opt_state),
-            critic_opt_state=select_slots(active, new.critic_opt_state, state.critic_opt_state),
-            step=state.step,
-        )
-
         c_norm, a_norm = _slot_norms(c_grads), _slot_norms(a_grads)  # [N] each
         finite = (
             jnp.isfinite(c_loss)
@@ -267,8 +260,22 @@ def make_update(
             & jnp.all(jnp.isfinite(c_norm))
             & jnp.all(jnp.isfinite(a_norm))
         )
-        out = jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, state)
-        out = out.replace(step=state.step + finite.astype(jnp.int32))
+        # One per-slot select for both rules: a slot moves only if it had a real sample and the
+        # whole update is finite.
+        keep = active & finite  # [N]
+        out = MADDPGState(
+            actor_params=select_slots(keep, new.actor_params, state.actor_params),
+            critic_params=select_slots(keep, new.critic_params, state.critic_params),
+            target_actor_params=select_slots(
+                keep, new.target_actor_params, state.target_actor_params
+            ),
+            target_critic_params=select_slots(
+                keep, new.target_critic_params, state.target_critic_params
+            ),
+            actor_opt_state=select_slots(keep, new.actor_opt_state, state.actor_opt_state),
+            critic_opt_state=select_slots(keep, new.critic_opt_state, state.critic_opt_state),
+            step=state.step + finite.astype(jnp.int32),
+        )
 
         n_active = jnp.maximum(jnp.sum(active), 1)
         real = batch.agent_mask  # [B, N]
@@ -286,4 +293,6 @@ def make_update(
         )
         return out, metrics
 
-    return jax.jit(update) if jit else update
+    if not jit:
+        return update
+    return jax.jit(update, donate_argnums=0) if donate_state else jax.jit(update)
