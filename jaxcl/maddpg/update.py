@@ -209,7 +209,8 @@ def make_update(
         config: the run's config (static: shapes, γ, τ, optimiser settings).
         networks: the run's networks (built from ``config`` when omitted).
         jit: return the ``jax.jit``-compiled function (default) or the plain one.
-        donate_state: donate the input state's buffers to the output (≈ 10 % faster on CPU).
+        donate_state: donate the input state's buffers to the output (measured on the shared
+            2-core CPU: between −5 % and +10 %, no reliable gain; may matter on accelerators).
             The caller must then never touch the state it passed in again — in particular, a
             checkpoint save must have copied it to host before the next update.
 
