@@ -27,7 +27,9 @@ from jaxcl.maddpg import MADDPGConfig, ReplayBuffer, init_state, make_update
 
 
 def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
-    cfg = MADDPGConfig.for_spread(n_max=n_max, l_max=n_max, batch_size=batch)
+    cfg = MADDPGConfig.for_spread(
+        n_max=n_max, l_max=n_max, batch_size=batch, learning_starts=max(1_000, batch)
+    )
     rng = np.random.default_rng(0)
     buf = ReplayBuffer.from_config(cfg)
     mask = np.ones(n_max, bool)
