@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxcl.validation.stats import finite_vector
+
 #: Accepted values of ``mode``, default first.
 DIFFICULTY_MODES = ("return", "success")
 
@@ -60,14 +62,4 @@ def empirical_difficulty(
 def _vector(name: str, value) -> np.ndarray:
     if value is None:
         raise ValueError(f"{name}: required for this difficulty mode")
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: expected a 1-D array of numbers ({err})") from err
-    if arr.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D array [K], got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}: non-finite value {arr[i]} at task {i}")
-    return arr
+    return finite_vector(name, value, item="task")

@@ -44,6 +44,27 @@ class RankCorrelation(NamedTuple):
     ci95: tuple[float, float]
 
 
+def finite_vector(name: str, value, item: str = "index") -> np.ndarray:
+    """``value`` as a finite 1-D float64 array ``[K]``, or ValueError naming ``name``.
+
+    Args:
+        name: the argument's name, for the message.
+        value: anything array-like.
+        item: what an index is called in the message ("index", "task", ...).
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a 1-D array of numbers ({err})") from err
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D array [K], got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}: non-finite value {arr[i]} at {item} {i}")
+    return arr
+
+
 def check_pair(x, y, *, names: tuple[str, str] = ("x", "y")) -> tuple[np.ndarray, np.ndarray]:
     """Validates two paired samples and returns them as float64 arrays.
 
@@ -59,20 +80,7 @@ def check_pair(x, y, *, names: tuple[str, str] = ("x", "y")) -> tuple[np.ndarray
         ValueError: naming the argument if it is not 1-D numeric, if the lengths differ, if
             ``K < 3``, or if it holds NaN/inf (reporting the first offending index).
     """
-    out = []
-    for name, value in zip(names, (x, y), strict=True):
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"{name}: expected a 1-D array of numbers ({err})") from err
-        if arr.ndim != 1:
-            raise ValueError(f"{name}: expected a 1-D array [K], got shape {arr.shape}")
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{name}: non-finite value {arr[i]} at index {i}")
-        out.append(arr)
-    a, b = out
+    a, b = (finite_vector(name, value) for name, value in zip(names, (x, y), strict=True))
     if a.shape != b.shape:
         raise ValueError(
             f"{names[0]} and {names[1]}: lengths differ ({a.shape[0]} vs {b.shape[0]})"
