@@ -1,0 +1,151 @@
+"""The run log: ``DIR/metrics.jsonl`` (always) and, optionally, Weights & Biases.
+
+Every record is one JSON object per line, flushed as it is written, so a killed run keeps
+everything it logged. ``wandb`` is an optional extra (``pip install jaxcl[wandb]``) and imported
+lazily; when it is missing, when there is no API key (then ``WANDB_MODE=offline`` is set and a
+local offline run is written), or when ``wandb.init`` fails or times out, the log warns **once**
+and carries on with the JSONL file alone. The init timeout is short (:data:`WANDB_INIT_TIMEOUT_S`),
+so a missing network never hangs a training run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, TextIO
+
+#: Seconds ``wandb.init`` may take before the run falls back to the JSONL log.
+WANDB_INIT_TIMEOUT_S = 20.0
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain-JSON copy: NumPy scalars/arrays to Python, non-finite floats to ``None``."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, str):
+        return _jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """All records of a ``metrics.jsonl`` (a torn last line from a kill is skipped)."""
+    records = []
+    for line in Path(path).read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return records
+
+
+class RunLog:
+    """Appends JSON records to ``path`` and mirrors them to wandb when enabled.
+
+    Args:
+        path: the ``metrics.jsonl`` file.
+        keep: on resume, the records to rewrite first (the file is replaced atomically by them
+            before appending); ``None`` = start a new file.
+        wandb: try to log to Weights & Biases as well.
+        wandb_project: wandb project name.
+        wandb_config: the run's config, recorded by wandb.
+        run_name: wandb run name.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        keep: Iterable[dict[str, Any]] | None = None,
+        wandb: bool = False,
+        wandb_project: str = "jaxcl",
+        wandb_config: dict[str, Any] | None = None,
+        run_name: str | None = None,
+    ) -> None:
+        self.path = Path(path)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with tmp.open("w") as f:
+            for rec in keep or ():
+                f.write(json.dumps(_jsonable(rec)) + "\n")
+        os.replace(tmp, self.path)
+        self._file: TextIO | None = self.path.open("a")
+        self.wandb_run = None
+        self.wandb_status = "off"
+        if wandb:
+            self.wandb_run, self.wandb_status = _init_wandb(
+                wandb_project, wandb_config or {}, run_name, self.path.parent
+            )
+
+    def write(self, record: dict[str, Any]) -> None:
+        """Writes one record (must have a ``"type"``) and flushes it."""
+        rec = _jsonable(record)
+        assert self._file is not None, "RunLog is closed"
+        self._file.write(json.dumps(rec) + "\n")
+        self._file.flush()
+        if self.wandb_run is not None:
+            try:
+                flat = {
+                    f"{rec['type']}/{k}": v
+                    for k, v in rec.items()
+                    if k != "type" and isinstance(v, int | float | bool) and v is not None
+                }
+                self.wandb_run.log(flat)
+            except Exception as err:  # never let the mirror kill the run
+                warnings.warn(f"wandb: log failed ({err}); continuing with metrics.jsonl only",
+                              stacklevel=2)
+                self.wandb_run, self.wandb_status = None, f"failed: {err}"
+
+    def close(self) -> None:
+        """Closes the file and finishes the wandb run (if any)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        if self.wandb_run is not None:
+            try:
+                self.wandb_run.finish()
+            except Exception as err:
+                warnings.warn(f"wandb: finish failed ({err})", stacklevel=2)
+            self.wandb_run = None
+
+
+def _init_wandb(project: str, config: dict, name: str | None, out_dir: Path):
+    """``(run, status)``; ``run`` is None (after one warning) when wandb cannot be used."""
+    try:
+        import wandb  # optional extra
+    except ImportError:
+        warnings.warn(
+            "--wandb: the wandb package is not installed (pip install 'jaxcl[wandb]'); "
+            "logging to metrics.jsonl only",
+            stacklevel=3,
+        )
+        return None, "missing"
+    status = "online"
+    if not os.environ.get("WANDB_API_KEY") and os.environ.get("WANDB_MODE") is None:
+        # No key: an online init raises UsageError at once; offline writes a local run instead.
+        os.environ["WANDB_MODE"] = "offline"
+    if os.environ.get("WANDB_MODE") in ("offline", "disabled"):
+        status = os.environ["WANDB_MODE"]
+    try:
+        run = wandb.init(
+            project=project,
+            name=name,
+            config=_jsonable(config),
+            dir=str(out_dir),
+            settings=wandb.Settings(init_timeout=WANDB_INIT_TIMEOUT_S),
+        )
+    except Exception as err:  # UsageError, CommError (timeout), anything else
+        warnings.warn(
+            f"--wandb: wandb.init failed ({type(err).__name__}: {err}); "
+            "logging to metrics.jsonl only",
+            stacklevel=3,
+        )
+        return None, f"failed: {type(err).__name__}"
+    return run, status
