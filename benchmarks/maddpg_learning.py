@@ -90,7 +90,9 @@ def main() -> None:
             t0 = time.perf_counter()
             summary = train(cfg)
             wall = time.perf_counter() - t0
-            evals = [r for r in read_jsonl(Path(d) / "run" / "metrics.jsonl") if r["type"] == "eval"]
+            evals = [
+                r for r in read_jsonl(Path(d) / "run" / "metrics.jsonl") if r["type"] == "eval"
+            ]
         runs[seed] = {
             "curve": [
                 {

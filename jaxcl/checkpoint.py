@@ -96,7 +96,9 @@ class CheckpointStore:
         """
         if not self.directory.is_dir():
             return []
-        return sorted(int(p.name) for p in self.directory.iterdir() if p.is_dir() and p.name.isdigit())
+        return sorted(
+            int(p.name) for p in self.directory.iterdir() if p.is_dir() and p.name.isdigit()
+        )
 
     def save(self, step: int, learner: Any, buffer: Mapping[str, np.ndarray], meta: dict) -> None:
         """Writes step ``step`` and waits until it is on disk (so a following crash keeps it).

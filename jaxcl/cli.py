@@ -272,12 +272,130 @@ class Reproduce:
         return 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Train:
+    """Train MADDPG on one task (the one-task pool of the curriculum loop, strategy "target"):
+    DIR/config.json, DIR/metrics.jsonl, DIR/checkpoints/. SIGTERM/SIGINT save a checkpoint and
+    exit 143/130; --resume continues from the newest readable checkpoint."""
+
+    task: str
+    """Task name (built-in suites, or --suite)."""
+    suite: str | None = None
+    """Built-in suite name or suite TOML path to look the task up in."""
+    episodes: int | None = None
+    """Training-episode budget (give this and/or --env-steps)."""
+    env_steps: int | None = None
+    """Environment-step budget."""
+    seed: int = 0
+    """Run seed."""
+    out: Path = Path("runs/train")
+    """Run directory."""
+    eval_every: int = 50
+    """Evaluate the deterministic policy every this many episodes (0 = only at the end)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation."""
+    checkpoint_every: int = 100
+    """Checkpoint every this many episodes (and at the end)."""
+    max_to_keep: int = 3
+    """Checkpoints kept."""
+    resume: bool = False
+    """Continue the run in --out from its newest readable checkpoint."""
+    wandb: bool = False
+    """Also log to Weights & Biases (optional extra; falls back to metrics.jsonl)."""
+    n_max: int | None = None
+    """Agent slots (default: the task's agent count)."""
+    l_max: int | None = None
+    """Landmark slots, spread (default: the task's landmark count)."""
+    hidden: tuple[int, ...] | None = None
+    """MADDPG hidden widths (default 128 128)."""
+    batch_size: int | None = None
+    """MADDPG batch size (default 64)."""
+    buffer_size: int | None = None
+    """Replay capacity (default 10000)."""
+    learning_starts: int | None = None
+    """Transitions stored before the first update (default 1000)."""
+    update_every: int | None = None
+    """Env steps between update rounds (default 1)."""
+    actor_lr: float | None = None
+    """Actor Adam learning rate (default 1e-3)."""
+    critic_lr: float | None = None
+    """Critic Adam learning rate (default 1e-3)."""
+
+    def config(self):
+        from jaxcl.train import TrainConfig
+
+        names = (
+            "hidden",
+            "batch_size",
+            "buffer_size",
+            "learning_starts",
+            "update_every",
+            "actor_lr",
+            "critic_lr",
+        )
+        over = {k: getattr(self, k) for k in names if getattr(self, k) is not None}
+        return TrainConfig(
+            tasks=(self.task,),
+            suite=self.suite,
+            strategy="target",
+            episodes=self.episodes,
+            env_steps=self.env_steps,
+            seed=self.seed,
+            out=self.out,
+            eval_every=self.eval_every,
+            eval_episodes=self.eval_episodes,
+            checkpoint_every=self.checkpoint_every,
+            max_to_keep=self.max_to_keep,
+            wandb=self.wandb,
+            n_max=self.n_max,
+            l_max=self.l_max,
+            maddpg=over,
+        )
+
+    def run(self) -> int:
+        from jaxcl.train import TrainingDiverged, train
+
+        try:
+            s = train(self.config(), resume=self.resume)
+        except TrainingDiverged as err:
+            print(f"jaxcl: error: {err}", file=sys.stderr)
+            return 3
+        ev = s["final_eval"] or {}
+        print(
+            f"{self.task}: {s['episodes']} episodes, {s['env_steps']} env steps, "
+            f"{s['updates']} updates in {s['segment_wall_s']:.1f} s"
+            + (f" (resumed from checkpoint {s['resumed_from']})" if s["resumed_from"] else "")
+        )
+        if ev:
+            disp = ev.get("package_displacement")
+            print(
+                f"eval after {ev['episodes_done']} episodes: return {ev['return_mean']:.3f} "
+                f"± {ev['return_std']:.3f}, success {ev['success_rate']:.2f}"
+                + (f", package displacement {disp:.2f}" if disp is not None else "")
+            )
+        print(
+            f"checkpoint {s['checkpoint_step']} in {self.out / 'checkpoints'}; "
+            f"metrics in {self.out / 'metrics.jsonl'}"
+        )
+        if s["stopped"]:
+            import signal
+
+            print(f"stopped by {s['stopped']}; continue with --resume", file=sys.stderr)
+            return 128 + int(getattr(signal, s["stopped"]))
+        return 0
+
+
 def _fmt(v, digits: int = 3) -> str:
     return "nan" if v is None or v != v else f"{v:.{digits}f}"
 
 
 #: Subcommand name -> dataclass with a ``run() -> int`` method.
-SUBCOMMANDS: dict[str, type] = {"score": Score, "validate": Validate, "reproduce": Reproduce}
+SUBCOMMANDS: dict[str, type] = {
+    "score": Score,
+    "validate": Validate,
+    "reproduce": Reproduce,
+    "train": Train,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

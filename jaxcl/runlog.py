@@ -99,8 +99,9 @@ class RunLog:
                 }
                 self.wandb_run.log(flat)
             except Exception as err:  # never let the mirror kill the run
-                warnings.warn(f"wandb: log failed ({err}); continuing with metrics.jsonl only",
-                              stacklevel=2)
+                warnings.warn(
+                    f"wandb: log failed ({err}); continuing with metrics.jsonl only", stacklevel=2
+                )
                 self.wandb_run, self.wandb_status = None, f"failed: {err}"
 
     def close(self) -> None:

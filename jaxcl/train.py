@@ -225,9 +225,7 @@ class TrainConfig:
             if v is not None and (not _is_int(v) or v < 1):
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
         if self.complexity is not None and len(self.complexity) != len(tasks):
-            raise ValueError(
-                f"complexity: {len(self.complexity)} values for {len(tasks)} tasks"
-            )
+            raise ValueError(f"complexity: {len(self.complexity)} values for {len(tasks)} tasks")
         if self.target is not None and self.target not in tasks:
             raise ValueError(f"target: {self.target!r} is not in the pool {list(tasks)}")
         valid = {f.name for f in dataclasses.fields(MADDPGConfig)} - set(_DERIVED_MADDPG)
@@ -853,7 +851,9 @@ class Trainer:
     def _on_signal(self, signum, frame) -> None:
         self._stop_signal = signum
         # A second signal gets the default behaviour (the checkpoint on disk stays valid).
-        signal.signal(signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler)
+        signal.signal(
+            signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler
+        )
 
     def run(self) -> dict[str, Any]:
         """Trains until the budget is spent (or a signal / divergence stops it).
@@ -876,8 +876,12 @@ class Trainer:
             from tqdm.auto import tqdm
 
             total = cfg.episodes if cfg.episodes is not None else cfg.env_steps
-            bar = tqdm(total=total, initial=self.episode if cfg.episodes else self.env_steps,
-                       unit="ep" if cfg.episodes else "step", dynamic_ncols=True)
+            bar = tqdm(
+                total=total,
+                initial=self.episode if cfg.episodes else self.env_steps,
+                unit="ep" if cfg.episodes else "step",
+                dynamic_ncols=True,
+            )
         stopped = None
         try:
             while not self._done():
@@ -891,12 +895,22 @@ class Trainer:
                         f"non-finite loss or gradient at update step {bad} (episode "
                         f"{self.episode}, env step {self.env_steps}); training stopped, the last "
                         f"good checkpoint is kept"
-                        + (f" (step {self._last_saved})" if self._last_saved is not None else
-                           " (none was written yet)")
+                        + (
+                            f" (step {self._last_saved})"
+                            if self._last_saved is not None
+                            else " (none was written yet)"
+                        )
                     )
-                    self.log.write({"type": "stop", "reason": "nonfinite", "update": bad,
-                                    "episode": self.episode, "env_steps": self.env_steps,
-                                    "message": msg})
+                    self.log.write(
+                        {
+                            "type": "stop",
+                            "reason": "nonfinite",
+                            "update": bad,
+                            "episode": self.episode,
+                            "env_steps": self.env_steps,
+                            "message": msg,
+                        }
+                    )
                     raise TrainingDiverged(msg)
                 events = self.scheduler.record(task_name, rec["success"])
                 self.episode += 1
