@@ -125,11 +125,9 @@ def main():
             ts = timed(call, reps)
             emit("jaxcl", b, t, n, ts, b, compile_s=max(first - float(np.median(ts)), 0.0))
 
-            bp = coordination_complexity.__globals__["_bucket"](b)
-            dev = [
-                jnp.asarray(np.pad(x, [(0, bp - b)] + [(0, 0)] * (x.ndim - 1)))
-                for x in (pos, alive, ng.astype(np.float32), lam.astype(np.float32))
-            ]
+            x_minor = np.ascontiguousarray(pos.transpose(1, 2, 3, 0))  # [T, N, D, B]
+            a_minor = np.ascontiguousarray(alive.transpose(1, 2, 0))  # [T, N, B]
+            dev = jax.device_put((x_minor, a_minor, ng.astype(np.float32), lam.astype(np.float32)))
             kargs = (*dev, jnp.float32(0.5), jnp.float32(2.0), jnp.asarray([0.4, 0.3, 0.3]))
             jax.block_until_ready(batched.batch_scores_minor_jit(*kargs))
             ts = timed(lambda: jax.block_until_ready(batched.batch_scores_minor_jit(*kargs)), reps)

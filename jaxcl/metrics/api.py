@@ -207,8 +207,11 @@ def coordination_complexity(
         lr = np.zeros(bp, np.float32)
         lr[:m] = lam[start:stop]
         # Dispatch is asynchronous: all chunks are queued before the first result is read.
-        # One explicit transfer: measured ~6x cheaper than letting jit convert NumPy arguments.
-        args = jax.device_put((x.reshape(t, n, d, bp), a.reshape(t, n, bp), g, lr))
+        args = (x.reshape(t, n, d, bp), a.reshape(t, n, bp), g, lr)
+        if bp >= 512:
+            # For large chunks one explicit transfer measured ~6x cheaper than letting jit convert
+            # NumPy arguments; for small ones device_put's fixed cost (~0.8 ms) dominates.
+            args = jax.device_put(args)
         out = batch_scores_minor_jit(*args, *hyper)
         pending.append((out, m))
     return ComplexityScores(
