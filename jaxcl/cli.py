@@ -389,12 +389,97 @@ def _fmt(v, digits: int = 3) -> str:
     return "nan" if v is None or v != v else f"{v:.{digits}f}"
 
 
+@dataclasses.dataclass(frozen=True)
+class Curriculum:
+    """Train MADDPG through a task pool with one curriculum strategy, one run per seed, the same
+    environment-step budget for every strategy; writes DIR/seed<s>/ runs, DIR/pool_scores.json and
+    DIR/summary.json (per seed and mean / 95 % CI over seeds)."""
+
+    pool: str = "spread-curriculum"
+    """Built-in suite name or suite TOML path; its last task is the target."""
+    strategy: Literal["complexity", "parameter", "reverse", "random", "target"] = "complexity"
+    """Ordering: ascending C, ascending agent count, descending C, uniform random per episode, or
+    the target only."""
+    seeds: str = "0,1,2"
+    """Comma-separated seeds, one training run each."""
+    budget_steps: int = 20000
+    """Environment steps per seed."""
+    out: Path = Path("runs/curriculum")
+    """Output directory."""
+    eval_every: int = 50
+    """Evaluate the target and every pool task every this many training episodes."""
+    eval_episodes: int = 10
+    """Episodes per evaluation and task."""
+    threshold: float = 0.6
+    """Advance when the windowed success rate exceeds this."""
+    window: int = 20
+    """Episodes in the success window."""
+    timeout: int = 300
+    """Advance after this many episodes on a task regardless."""
+    score_episodes: int = 20
+    """Random-policy episodes per pool task for the complexity scores."""
+    jobs: int = 1
+    """Seeds trained in parallel processes."""
+    resume: bool = False
+    """Resume each seed's run from its newest checkpoint."""
+
+    def run(self) -> int:
+        from jaxcl.compare import ComparisonConfig, run_comparison
+        from jaxcl.curriculum import SchedulerConfig
+
+        try:
+            seeds = tuple(int(s) for s in self.seeds.split(",") if s.strip())
+        except ValueError as err:
+            raise ValueError(
+                f"--seeds: expected comma-separated integers, got {self.seeds!r}"
+            ) from err
+        summary = run_comparison(
+            ComparisonConfig(
+                pool=self.pool,
+                strategy=self.strategy,
+                budget_steps=self.budget_steps,
+                out=self.out,
+                seeds=seeds,
+                eval_every=self.eval_every,
+                eval_episodes=self.eval_episodes,
+                scheduler=SchedulerConfig(
+                    threshold=self.threshold, window=self.window, timeout=self.timeout
+                ),
+                score_episodes=self.score_episodes,
+                jobs=self.jobs,
+                resume=self.resume,
+            )
+        )
+        agg = summary["aggregate"]
+
+        def ci(d):
+            if d["mean"] is None:
+                return "n/a"
+            lo, hi = d["ci95"]
+            return f"{d['mean']:.3f}" + ("" if lo is None else f" [{lo:.3f}, {hi:.3f}]")
+
+        print(f"{summary['pool']} / {summary['strategy']}: order {' -> '.join(summary['order'])}")
+        rows = [
+            ["final target return", ci(agg["final_return"])],
+            ["final target success", ci(agg["final_success"])],
+            ["completion rate", ci(agg["completion_rate"])],
+            ["seeds reaching threshold", f"{agg['reached_threshold']}/{agg['seeds']}"],
+            ["stability (std of final return)", _fmt(agg["final_return"]["std"])],
+        ]
+        if agg["final_displacement"]["mean"] is not None:
+            rows.insert(2, ["final package displacement", ci(agg["final_displacement"])])
+        _print_table(["measure", "mean [95% CI] over seeds"], rows)
+        print(f"wrote {self.out / 'summary.json'}")
+        return 0
+
+
 #: Subcommand name -> dataclass with a ``run() -> int`` method.
 SUBCOMMANDS: dict[str, type] = {
     "score": Score,
     "validate": Validate,
     "reproduce": Reproduce,
     "train": Train,
+    "curriculum": Curriculum,
 }
 
 

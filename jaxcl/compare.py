@@ -1,0 +1,276 @@
+"""Curriculum comparison (DESIGN.md §5, the paper's Tables II–III): one strategy, several seeds.
+
+:func:`run_comparison` scores the pool (random-policy rollouts + metric, so the orderings have
+their ``C``), trains one MADDPG run per seed through :func:`jaxcl.train.train` with the same
+environment-step budget, MADDPG config and scheduler for every strategy, evaluates on the target
+and on every pool task, and writes ``DIR/summary.json``:
+
+* per seed (:func:`summarize_run`, read back from the run's ``metrics.jsonl``): final target
+  return / success rate / package displacement (MultiWalker), env steps and episodes until the
+  target's evaluated success rate first exceeded the threshold (``null`` if never), completion
+  rate (fraction of pool tasks whose evaluated success rate exceeded the threshold at some
+  evaluation — strict ``>``, as the advance rule), how far the scheduler got through its order,
+  and the advance events;
+* aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a Student-t
+  95 % CI of each number.
+
+This module imports training and environments; :mod:`jaxcl.curriculum` itself stays free of both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
+from jaxcl.curriculum import completion_rate as _completion_rate
+from jaxcl.runlog import read_jsonl
+from jaxcl.tasks import load_suite
+from jaxcl.train import TrainConfig, train
+from jaxcl.validation.runner import ensure_writable_dir, score_tasks
+
+#: Two-sided 95 % Student-t critical values t_{0.975, df} for df = 1..30 (beyond: 1.96).
+_T975 = (
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+)  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class ComparisonConfig:
+    """One strategy on one pool, several seeds, one step budget."""
+
+    pool: str
+    """Built-in suite name or suite TOML path; its last task is the target."""
+    strategy: str
+    """One of :data:`jaxcl.curriculum.STRATEGIES`."""
+    budget_steps: int
+    """Environment steps per seed (the same for every strategy)."""
+    out: Path
+    """Output directory: pool_scores.json, seed<s>/ runs, summary.json."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """One training run per seed."""
+    eval_every: int = 50
+    """Evaluate (target and every pool task) every this many training episodes."""
+    eval_episodes: int = 10
+    """Deterministic-policy episodes per evaluation and task."""
+    scheduler: SchedulerConfig = SchedulerConfig()
+    """Advance rule: threshold (0.6), window, timeout (300 episodes)."""
+    score_episodes: int = 20
+    """Random-policy episodes per pool task for the complexity scores."""
+    score_seed: int = 0
+    """Seed of those rollouts (the same for every strategy, so every ordering sees the same C)."""
+    maddpg: tuple[tuple[str, Any], ...] = ()
+    """MADDPGConfig overrides, identical for every strategy."""
+    checkpoint_every: int = 100
+    """Checkpoint every this many episodes per run."""
+    jobs: int = 1
+    """Seeds trained in parallel processes."""
+    resume: bool = False
+    """Resume each seed's run from its newest checkpoint."""
+
+    def __post_init__(self) -> None:
+        check_strategy(self.strategy)
+        object.__setattr__(self, "out", Path(self.out))
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds: give distinct seeds, got {list(self.seeds)}")
+        if self.budget_steps < 1:
+            raise ValueError(f"budget_steps: expected >= 1, got {self.budget_steps}")
+        if self.jobs < 1:
+            raise ValueError(f"jobs: expected >= 1, got {self.jobs}")
+        over = self.maddpg.items() if isinstance(self.maddpg, Mapping) else self.maddpg
+        object.__setattr__(self, "maddpg", tuple(sorted(over)))
+
+
+def pool_scores(pool: str, episodes: int, seed: int) -> list[dict]:
+    """Random-policy complexity scores of a pool's tasks (records of :func:`score_tasks`)."""
+    suite = load_suite(pool)
+    return score_tasks(suite.tasks, episodes, seed, progress=False)
+
+
+def _train_one(config: TrainConfig, resume: bool) -> dict:
+    # Module-level so that worker processes can unpickle it.
+    return train(config, resume=resume)
+
+
+def run_comparison(cfg: ComparisonConfig) -> dict:
+    """Scores the pool, trains every seed, writes and returns ``summary.json``'s content."""
+    ensure_writable_dir(cfg.out)
+    suite = load_suite(cfg.pool)
+    t0 = time.perf_counter()
+    scores = pool_scores(cfg.pool, cfg.score_episodes, cfg.score_seed)
+    complexity = tuple(r["combined"]["mean"] for r in scores)
+    (cfg.out / "pool_scores.json").write_text(
+        json.dumps(
+            {
+                "pool": suite.name,
+                "episodes": cfg.score_episodes,
+                "seed": cfg.score_seed,
+                "tasks": scores,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    names = suite.names
+    order = order_tasks(
+        [(r["name"], r["n_agents"], r["combined"]["mean"]) for r in scores], cfg.strategy
+    )
+    configs = [
+        TrainConfig(
+            tasks=names,
+            suite=cfg.pool,
+            strategy=cfg.strategy,
+            complexity=complexity,
+            scheduler=dataclasses.replace(cfg.scheduler, seed=seed),
+            env_steps=cfg.budget_steps,
+            seed=seed,
+            eval_every=cfg.eval_every,
+            eval_episodes=cfg.eval_episodes,
+            eval_pool=True,
+            checkpoint_every=cfg.checkpoint_every,
+            out=cfg.out / f"seed{seed}",
+            maddpg=cfg.maddpg,
+            progress=None if cfg.jobs == 1 else False,
+        )
+        for seed in cfg.seeds
+    ]
+    if cfg.jobs == 1:
+        results = [_train_one(c, cfg.resume) for c in configs]
+    else:
+        with ProcessPoolExecutor(cfg.jobs, mp_context=get_context("spawn")) as ex:
+            results = list(ex.map(_train_one, configs, [cfg.resume] * len(configs)))
+    per_seed = []
+    for seed, c, res in zip(cfg.seeds, configs, results, strict=True):
+        row = summarize_run(c.out / "metrics.jsonl", names, c.target_task, cfg.scheduler.threshold)
+        row.update(
+            seed=seed,
+            wall_s=res.get("wall_s"),
+            stopped=res.get("stopped"),
+            update_fraction=res.get("update_fraction"),
+        )
+        per_seed.append(row)
+    summary = {
+        "pool": suite.name,
+        "strategy": cfg.strategy,
+        "order": list(order),
+        "target": names[-1],
+        "budget_steps": cfg.budget_steps,
+        "seeds": list(cfg.seeds),
+        "threshold": cfg.scheduler.threshold,
+        "scheduler": dataclasses.asdict(cfg.scheduler),
+        "maddpg_overrides": dict(cfg.maddpg),
+        "complexity": dict(zip(names, complexity, strict=True)),
+        "per_seed": per_seed,
+        "aggregate": aggregate(per_seed),
+        "wall_s": time.perf_counter() - t0,
+    }
+    (cfg.out / "summary.json").write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    return summary
+
+
+def summarize_run(
+    metrics_path: str | Path, pool_names: Sequence[str], target: str, threshold: float = 0.6
+) -> dict:
+    """Per-seed figures from a run's ``metrics.jsonl`` (see the module docstring).
+
+    Returns:
+        ``{"final_return", "final_success", "final_displacement", "steps_to_threshold",
+        "episodes_to_threshold", "completion_rate", "best_success" {task: max evaluated success},
+        "sequence_progress", "advances", "episodes", "env_steps"}``.
+    """
+    records = read_jsonl(metrics_path)
+    evals = [r for r in records if r.get("type") == "eval"]
+    target_evals = [r for r in evals if r["task"] == target]
+    if not target_evals:
+        raise ValueError(f"{metrics_path}: no evaluation of the target {target!r}")
+    final = target_evals[-1]
+    reached = next((r for r in target_evals if r["success_rate"] > threshold), None)
+    best = {name: 0.0 for name in pool_names}
+    for r in evals:
+        if r["task"] in best:
+            best[r["task"]] = max(best[r["task"]], float(r["success_rate"]))
+    advances = [r for r in records if r.get("type") == "advance"]
+    episodes = [r for r in records if r.get("type") == "episode"]
+    tasks_trained = {r["task"] for r in episodes}
+    return {
+        "final_return": float(final["return_mean"]),
+        "final_success": float(final["success_rate"]),
+        "final_displacement": final.get("package_displacement"),
+        "steps_to_threshold": None if reached is None else int(reached["env_steps"]),
+        "episodes_to_threshold": None if reached is None else int(reached["episodes_done"]),
+        "completion_rate": _completion_rate(best, list(pool_names), threshold),
+        "best_success": best,
+        "sequence_progress": len(tasks_trained) / len(pool_names),
+        "advances": [
+            {k: r[k] for k in ("reason", "from_task", "to_task", "episode")} for r in advances
+        ],
+        "episodes": len(episodes),
+        "env_steps": int(episodes[-1]["env_steps"]) if episodes else 0,
+    }
+
+
+def mean_ci(values: Sequence[float | None]) -> dict:
+    """Mean, sample std and Student-t 95 % CI of the non-None values (``n`` = how many)."""
+    v = np.array([x for x in values if x is not None], dtype=np.float64)
+    n = len(v)
+    if n == 0:
+        return {"n": 0, "mean": None, "std": None, "ci95": [None, None]}
+    mean = float(v.mean())
+    if n == 1:
+        return {"n": 1, "mean": mean, "std": None, "ci95": [None, None]}
+    std = float(v.std(ddof=1))
+    half = (_T975[n - 2] if n - 1 <= len(_T975) else 1.96) * std / math.sqrt(n)
+    return {"n": n, "mean": mean, "std": std, "ci95": [mean - half, mean + half]}
+
+
+def aggregate(per_seed: Sequence[Mapping]) -> dict:
+    """:func:`mean_ci` of each per-seed number; ``reached_threshold`` counts seeds that got there.
+
+    ``final_return.std`` is the stability (std of the final return across seeds).
+    """
+    keys = (
+        "final_return",
+        "final_success",
+        "final_displacement",
+        "steps_to_threshold",
+        "episodes_to_threshold",
+        "completion_rate",
+        "sequence_progress",
+    )
+    out = {k: mean_ci([row.get(k) for row in per_seed]) for k in keys}
+    out["reached_threshold"] = sum(row.get("steps_to_threshold") is not None for row in per_seed)
+    out["seeds"] = len(per_seed)
+    return out
+
+
+def _clean(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Mapping):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+__all__ = [
+    "STRATEGIES",
+    "ComparisonConfig",
+    "aggregate",
+    "mean_ci",
+    "pool_scores",
+    "run_comparison",
+    "summarize_run",
+]
