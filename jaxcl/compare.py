@@ -269,8 +269,70 @@ __all__ = [
     "STRATEGIES",
     "ComparisonConfig",
     "aggregate",
+    "comparison_markdown",
     "mean_ci",
     "pool_scores",
     "run_comparison",
+    "run_strategies",
     "summarize_run",
 ]
+
+
+def run_strategies(
+    pool: str,
+    strategies: Sequence[str],
+    out: str | Path,
+    **kwargs,
+) -> list[dict]:
+    """:func:`run_comparison` for each strategy into ``out/<strategy>/``, same settings for all.
+
+    Args:
+        pool: suite name or path.
+        strategies: e.g. ``("complexity", "parameter", "random", "reverse", "target")``.
+        out: parent directory.
+        **kwargs: every other :class:`ComparisonConfig` field (budget_steps, seeds, ...).
+
+    Returns:
+        The summaries, in ``strategies`` order.
+    """
+    out = Path(out)
+    return [
+        run_comparison(ComparisonConfig(pool=pool, strategy=s, out=out / s, **kwargs))
+        for s in strategies
+    ]
+
+
+def comparison_markdown(summaries: Sequence[Mapping]) -> str:
+    """A markdown table of several strategies' aggregates (mean [95 % CI] over seeds)."""
+
+    def cell(d, digits=2):
+        if d["mean"] is None:
+            return "—"
+        lo, hi = d["ci95"]
+        ci = "" if lo is None else f" [{lo:.{digits}f}, {hi:.{digits}f}]"
+        return f"{d['mean']:.{digits}f}{ci}"
+
+    first = summaries[0]
+    mw = any(s["aggregate"]["final_displacement"]["mean"] is not None for s in summaries)
+    head = ["strategy", "final target return", "final target success", "completion rate",
+            "seeds reaching threshold", "env steps to threshold", "stability (std)"]
+    if mw:
+        head.insert(3, "package displacement")
+    lines = [
+        f"Pool `{first['pool']}`, target `{first['target']}`, budget {first['budget_steps']} env "
+        f"steps per seed, seeds {first['seeds']}; threshold {first['threshold']} (window "
+        f"{first['scheduler']['window']}, timeout {first['scheduler']['timeout']} episodes).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for s in summaries:
+        a = s["aggregate"]
+        row = [s["strategy"], cell(a["final_return"]), cell(a["final_success"]),
+               cell(a["completion_rate"]), f"{a['reached_threshold']}/{a['seeds']}",
+               cell(a["steps_to_threshold"], 0),
+               "—" if a["final_return"]["std"] is None else f"{a['final_return']['std']:.2f}"]
+        if mw:
+            row.insert(3, cell(a["final_displacement"]))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,59 @@
+"""Shared driver of table2_multiwalker.py and table3_spread.py (argument parsing and outputs).
+
+Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
+writes <out>/table.md, <out>/learning_curves.png, <out>/progression_heatmap.png and
+<out>/metadata.json.
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+from jaxcl.compare import comparison_markdown, run_strategies
+from jaxcl.curriculum import SchedulerConfig
+from jaxcl.figures import learning_curves, progression_heatmap
+from jaxcl.metadata import write_metadata
+
+SMOKE = dict(budget_steps=200, seeds=(0,), eval_every=4, eval_episodes=1, score_episodes=2,
+             maddpg={"hidden": (16, 16), "learning_starts": 64, "batch_size": 16})
+
+
+def main(name, pool, strategies, defaults, doc):
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="a few hundred env steps, one seed")
+    ap.add_argument("--budget-steps", type=int, default=defaults["budget_steps"])
+    ap.add_argument("--seeds", default=",".join(map(str, defaults["seeds"])))
+    ap.add_argument("--strategies", default=",".join(strategies))
+    ap.add_argument("--eval-every", type=int, default=defaults["eval_every"])
+    ap.add_argument("--eval-episodes", type=int, default=defaults["eval_episodes"])
+    ap.add_argument("--timeout", type=int, default=defaults["timeout"])
+    ap.add_argument("--window", type=int, default=defaults["window"])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / name)
+    args = ap.parse_args()
+    settings = dict(
+        budget_steps=args.budget_steps,
+        seeds=tuple(int(s) for s in args.seeds.split(",")),
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        score_episodes=defaults.get("score_episodes", 20),
+        maddpg=defaults.get("maddpg", {}),
+    )
+    if args.smoke:
+        settings.update(SMOKE)
+    sched = SchedulerConfig(window=args.window, timeout=args.timeout)
+    chosen = args.strategies.split(",")
+    t0 = time.perf_counter()
+    summaries = run_strategies(pool, chosen, args.out, scheduler=sched, jobs=args.jobs,
+                               **settings)
+    (args.out / "table.md").write_text(comparison_markdown(summaries))
+    dirs = {s: args.out / s for s in chosen}
+    learning_curves(dirs, args.out / "learning_curves.png")
+    progression_heatmap(dirs, args.out / "progression_heatmap.png")
+    write_metadata(args.out / "metadata.json", experiment=name, pool=pool, strategies=chosen,
+                   smoke=args.smoke, scheduler={"window": sched.window, "timeout": sched.timeout,
+                                                "threshold": sched.threshold},
+                   seeds=list(settings["seeds"]), budget_steps=settings["budget_steps"],
+                   wall_s=time.perf_counter() - t0,
+                   wall_s_per_strategy={s["strategy"]: s["wall_s"] for s in summaries})
+    print(comparison_markdown(summaries))
