@@ -253,13 +253,15 @@ class Validate:
 
 @dataclasses.dataclass(frozen=True)
 class Reproduce:
-    """Run the whole pipeline (score the curriculum pools, validate the metric on both
-    validation suites) and write DIR/report.md. With no flags: the quick size."""
+    """Run the whole pipeline — score the curriculum pools, validate the metric on both
+    validation suites, compare curriculum strategies with MADDPG, draw the figures — and write
+    DIR/report.md. With no flags: the quick size (about 5 minutes on 2 CPU cores)."""
 
     quick: bool = True
     """Small but real sizes (a few minutes on 2 CPU cores). This is the default."""
     full: bool = False
-    """Paper-size protocol (50 episodes per task); overrides --quick."""
+    """Paper-size protocol (50 episodes per task, both pools, 3 seeds, 60k env steps per run,
+    timeout 300: many hours on a CPU); overrides --quick."""
     out: Path = Path("runs/reproduce")
     """Output directory."""
     seed: int = 0

@@ -5,10 +5,11 @@ Stages (each writes under ``DIR``):
 1. ``pools/`` — score the built-in curriculum pools (random-policy rollouts + metric), the
    ordering a complexity curriculum would use.
 2. ``table1/<family>/`` — validate the metric on both validation suites (the paper's Table I).
-3. ``report.md`` — what was run, with links and the headline numbers.
-
-The curriculum comparison (Tables II–III) joins this pipeline when the curriculum trainer lands
-(tracker issue 5); until then the report says so rather than printing placeholders.
+3. ``curriculum/<pool>/<strategy>/`` — the curriculum comparison (Tables II–III): every
+   strategy trained with MADDPG under the same env-step budget, evaluated on the target
+   (``jaxcl.compare``); ``--quick`` runs the spread pool only, one seed, a small budget.
+4. ``figures/`` — learning curves, progression heatmaps, the validation scatter.
+5. ``report.md`` — what was run, with links and the headline numbers.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ import sys
 import time
 from pathlib import Path
 
+from jaxcl.compare import comparison_markdown, run_strategies
+from jaxcl.curriculum import SchedulerConfig
+from jaxcl.figures import learning_curves, progression_heatmap, validation_scatter
 from jaxcl.metadata import write_metadata
 from jaxcl.tasks import load_suite
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks, validate_suite
@@ -32,10 +36,31 @@ class ReproduceSize:
     pool_episodes: int
     permutations: int
     bootstrap: int
+    curriculum_pools: tuple[str, ...] = ("spread-curriculum",)
+    """Pools of the curriculum comparison (empty: skip the stage)."""
+    curriculum_seeds: tuple[int, ...] = (0,)
+    curriculum_steps: int = 2500
+    """Env steps per seed and strategy."""
+    curriculum_timeout: int = 20
+    """Episodes on a task before the scheduler advances regardless (the paper: 300)."""
+    curriculum_eval_every: int = 20
+    curriculum_eval_episodes: int = 3
 
 
 QUICK = ReproduceSize(validation_episodes=5, pool_episodes=5, permutations=2000, bootstrap=1000)
-FULL = ReproduceSize(validation_episodes=50, pool_episodes=50, permutations=10000, bootstrap=2000)
+FULL = ReproduceSize(
+    validation_episodes=50,
+    pool_episodes=50,
+    permutations=10000,
+    bootstrap=2000,
+    curriculum_pools=("spread-curriculum", "multiwalker-curriculum"),
+    curriculum_seeds=(0, 1, 2),
+    curriculum_steps=60000,
+    curriculum_timeout=300,
+    curriculum_eval_every=50,
+    curriculum_eval_episodes=10,
+)
+STRATEGY_ORDER = ("complexity", "parameter", "random", "reverse", "target")
 
 POOLS = ("spread-curriculum", "multiwalker-curriculum")
 VALIDATION = {"spread": "spread-validation", "multiwalker": "multiwalker-validation"}
@@ -69,7 +94,7 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
 
     Args:
         out_dir: output directory (created; must be writable).
-        size: :data:`QUICK` (≈ a few minutes on 2 CPU cores) or :data:`FULL`.
+        size: :data:`QUICK` (≈ 5 minutes on 2 CPU cores) or :data:`FULL` (hours).
         seed: seed of every rollout and statistic.
 
     Returns:
@@ -79,9 +104,10 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
     ensure_writable_dir(out)
     t_start = time.perf_counter()
     # Relative stage costs, from measured wall times of the quick size on 2 CPU cores.
-    stages = _Stages(
-        {"score curriculum pools": 1.0, **{f"validate {s}": 2.0 for s in VALIDATION.values()}}
-    )
+    weights = {"score curriculum pools": 1.0, **{f"validate {s}": 2.0 for s in VALIDATION.values()}}
+    weights.update({f"curriculum {p}": 12.0 for p in size.curriculum_pools})
+    weights["figures"] = 0.5
+    stages = _Stages(weights)
     progress = sys.stdout.isatty()
 
     pool_rows = {}
@@ -115,6 +141,33 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
         tables[family] = res[family]
         stages.finish()
 
+    comparisons = {}
+    for pool in size.curriculum_pools:
+        stages.start(f"curriculum {pool}")
+        comparisons[pool] = run_strategies(
+            pool,
+            STRATEGY_ORDER,
+            out / "curriculum" / pool,
+            budget_steps=size.curriculum_steps,
+            seeds=size.curriculum_seeds,
+            eval_every=size.curriculum_eval_every,
+            eval_episodes=size.curriculum_eval_episodes,
+            score_episodes=size.pool_episodes,
+            scheduler=SchedulerConfig(timeout=size.curriculum_timeout),
+        )
+        stages.finish()
+
+    stages.start("figures")
+    figs = out / "figures"
+    validation_scatter(
+        [out / "table1" / f / "validation.json" for f in VALIDATION], figs / "validation.png"
+    )
+    for pool in comparisons:
+        dirs = {s: out / "curriculum" / pool / s for s in STRATEGY_ORDER}
+        learning_curves(dirs, figs / f"{pool}_learning_curves.png")
+        progression_heatmap(dirs, figs / f"{pool}_progression_heatmap.png")
+    stages.finish()
+
     wall = time.perf_counter() - t_start
     write_metadata(
         out / "metadata.json",
@@ -124,7 +177,7 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
         wall_s=wall,
     )
     report = out / "report.md"
-    report.write_text(_report(size, seed, pool_rows, tables, wall))
+    report.write_text(_report(size, seed, pool_rows, tables, comparisons, wall))
     print(f"done in {wall:.0f} s; report: {report}")
     return report
 
@@ -133,7 +186,7 @@ def _fmt(v) -> str:
     return "n/a" if v is None or v != v else f"{v:.3f}"
 
 
-def _report(size, seed, pool_rows, tables, wall) -> str:
+def _report(size, seed, pool_rows, tables, comparisons, wall) -> str:
     lines = [
         "# jaxcl reproduce",
         "",
@@ -171,12 +224,24 @@ def _report(size, seed, pool_rows, tables, wall) -> str:
             ),
             "",
         ]
-    lines += [
-        "## Not yet in this pipeline",
-        "",
-        "The curriculum comparison (Tables II–III: complexity vs parameter vs random vs reverse "
-        "ordering with MADDPG) is not implemented yet (tracker issue 5); no numbers are shown "
-        "for it.",
-        "",
-    ]
+    lines += ["", "![validation](figures/validation.png)", ""]
+    lines += ["## Curriculum comparison (Tables II–III)", ""]
+    if not comparisons:
+        lines += ["Not run at this size.", ""]
+    for pool, summaries in comparisons.items():
+        lines += [
+            f"### {pool}",
+            "",
+            comparison_markdown(summaries),
+            f"![learning curves](figures/{pool}_learning_curves.png)",
+            f"![progression](figures/{pool}_progression_heatmap.png)",
+            "",
+        ]
+    if size is QUICK:
+        lines += [
+            "At the quick size every run is far too short for MADDPG to learn these tasks "
+            "(a few thousand env steps, one seed): this checks that the pipeline runs end to "
+            "end; `jaxcl reproduce --full` and `experiments/` hold the real comparison.",
+            "",
+        ]
     return "\n".join(lines)
