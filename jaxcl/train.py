@@ -80,7 +80,6 @@ import sys
 import tempfile
 import threading
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -648,7 +647,9 @@ class Trainer:
         except NoCheckpointError as err:
             raise ValueError(f"--resume: {err}") from None
         meta = r.meta
-        self.state = r.learner["state"]
+        # orbax hands back arrays *committed* to a device; jit keys its cache on that, so take
+        # them through the host once to keep the run's single compiled update.
+        self.state = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), r.learner["state"])
         self.keys = keys_from_data(r.learner["keys"])
         self.buffer.load_state_dict({**r.buffer, **meta["buffer"]})
         self.rng = np.random.Generator(np.random.PCG64())
@@ -856,7 +857,8 @@ class Trainer:
         )
 
     def run(self) -> dict[str, Any]:
-        """Trains until the budget is spent (or a signal / divergence stops it).
+        """Trains until the budget is spent (or a signal / divergence stops it). Call once: it
+        closes the log, the checkpoint manager and the environments when it returns.
 
         Returns:
             The summary (see :func:`train`).
@@ -940,6 +942,9 @@ class Trainer:
                 signal.signal(sig, h)
             self.store.close()
             self.log.close()
+            for env in self._envs.values():
+                env.close()
+            self._envs.clear()
         return self.summary(stopped)
 
     def summary(self, stopped: str | None = None) -> dict[str, Any]:
@@ -1039,6 +1044,3 @@ def _check_writable(out: Path) -> None:
         raise ValueError(f"--out {out}: not writable ({err.strerror or err})") from None
     if not os.access(out, os.W_OK):
         raise ValueError(f"--out {out}: not writable")
-
-
-warnings.filterwarnings("ignore", message=".*Sharding info not provided when restoring.*")

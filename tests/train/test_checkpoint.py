@@ -46,6 +46,7 @@ def test_resume_is_bit_exact(tmp_path, straight):
     for x, y in zip(_leaves(a.state), _leaves(b.state), strict=True):
         np.testing.assert_array_equal(x, y)
     assert a.updates == b.updates == 45
+    assert b.update._cache_size() == 1  # the restored state does not retrace the update
     assert a.rng.bit_generator.state == b.rng.bit_generator.state
     for k, v in a.buffer.state_dict().items():
         np.testing.assert_array_equal(v, b.buffer.state_dict()[k])

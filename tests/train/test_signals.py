@@ -97,6 +97,7 @@ def test_sigkill_resumes_from_the_last_checkpoint(tmp_path):
     assert t.updates == r.meta["updates"]
     # The log was cut back to the checkpoint, then continues from it.
     assert [r["episode"] for r in _episodes(out)] == list(range(step))
-    object.__setattr__(t.config, "episodes", step + 1)  # a short continuation is enough
+    t.log.close()
+    t = Trainer(tiny_config(out, episodes=step + 1, checkpoint_every=2, eval_every=0), resume=True)
     s = t.run()
     assert s["episodes"] == step + 1 and s["checkpoint_step"] == step + 1
