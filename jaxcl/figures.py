@@ -92,16 +92,19 @@ def progression_heatmap(
 ) -> Path:
     """Pool task × training time (env-step bins), colour = evaluated success rate over seeds.
 
-    Rows follow each strategy's training order; the cell is the mean over seeds and over the
-    evaluations falling in the bin (blank where there was none).
+    Rows follow each strategy's training order (tasks it never trains on last); the cell is the
+    mean over seeds and over the evaluations falling in the bin (blank where there was none).
     """
     items = list(strategy_dirs.items())
-    fig = _figure(ncols=len(items), width=4.5, height=3.6)
+    fig = _figure(ncols=len(items), width=5.0, height=3.6)
     im = None
     for k, (strategy, d) in enumerate(items):
         d = Path(d)
         summary = json.loads((d / "summary.json").read_text())
-        order = summary["order"]  # for "random": the pool's order (it has no sequence)
+        # The strategy's training order (for "random": pool order), then any pool task it never
+        # trains on (e.g. everything but the target for "target"), which is still evaluated.
+        order = list(summary["order"])
+        order += [t for t in summary["complexity"] if t not in order]
         budget = summary["budget_steps"]
         total = np.zeros((len(order), bins))
         count = np.zeros((len(order), bins))
@@ -117,7 +120,7 @@ def progression_heatmap(
         im = ax.imshow(grid, aspect="auto", vmin=0, vmax=1, cmap="viridis",
                        extent=(0, budget, len(order) - 0.5, -0.5))
         ax.set_yticks(range(len(order)))
-        ax.set_yticklabels(order if k == 0 else [""] * len(order), fontsize=7)
+        ax.set_yticklabels(order, fontsize=6)
         ax.set_xlabel("environment steps")
         ax.set_title(strategy, fontsize=9)
     if im is not None:
