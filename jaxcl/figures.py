@@ -121,8 +121,10 @@ def progression_heatmap(
                        extent=(0, budget, len(order) - 0.5, -0.5))
         ax.set_yticks(range(len(order)))
         ax.set_yticklabels(order, fontsize=6)
-        ax.set_xlabel("environment steps")
+        ax.set_xlabel("environment steps", fontsize=8)
+        ax.tick_params(axis="x", labelsize=6)
         ax.set_title(strategy, fontsize=9)
+    fig.subplots_adjust(wspace=0.9)  # room for each panel's own task labels
     if im is not None:
         fig.colorbar(im, ax=fig.axes, label="evaluated success rate", shrink=0.8)
     path = Path(path)
