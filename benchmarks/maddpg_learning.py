@@ -2,7 +2,7 @@
 
 Usage:
     python benchmarks/maddpg_learning.py --task spread-n2-m2-lr0.5 --seeds 0 1 --env-steps 40000 \
-        --out benchmarks/results/maddpg_learning_n2.json
+        --out experiments/results/maddpg_sanity/maddpg_learning_n2m2.json
 
 Trains with :func:`jaxcl.train.train` (paper hyper-parameters, the default update schedule: one
 update of batch 64 per env step after 1 000 stored transitions; nothing tuned) on a built-in
