@@ -420,10 +420,12 @@ class Curriculum:
     """Advance after this many episodes on a task regardless."""
     score_episodes: int = 20
     """Random-policy episodes per pool task for the complexity scores."""
+    checkpoint_every: int = 100
+    """Checkpoint every this many training episodes per run (and at the end)."""
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
-    """Resume each seed's run from its newest checkpoint."""
+    """Resume each seed's run from its newest checkpoint (the budget may grow)."""
 
     def run(self) -> int:
         from jaxcl.compare import ComparisonConfig, run_comparison
@@ -448,6 +450,7 @@ class Curriculum:
                     threshold=self.threshold, window=self.window, timeout=self.timeout
                 ),
                 score_episodes=self.score_episodes,
+                checkpoint_every=self.checkpoint_every,
                 jobs=self.jobs,
                 resume=self.resume,
             )
