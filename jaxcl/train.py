@@ -90,6 +90,7 @@ import numpy as np
 
 from jaxcl.checkpoint import CheckpointStore, NoCheckpointError, keys_from_data, keys_to_data
 from jaxcl.curriculum import CurriculumScheduler, PoolEntry, SchedulerConfig
+from jaxcl.envs.rollout import stack_obs
 from jaxcl.maddpg import (
     MADDPGConfig,
     MADDPGState,
@@ -426,16 +427,6 @@ def make_train_update(config: MADDPGConfig) -> Callable:
 
 
 # ---------------------------------------------------------------------------------- env helpers
-
-
-def stack_obs(env, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Observation dict → ``[N, O_raw]`` float32 over ``possible_agents``; 0.0 if missing."""
-    size = env.observation_space(env.possible_agents[0]).shape[0]
-    out = np.zeros((len(env.possible_agents), size), dtype=np.float32)
-    for i, agent in enumerate(env.possible_agents):
-        if agent in obs:
-            out[i] = obs[agent]
-    return out
 
 
 def slot_obs(

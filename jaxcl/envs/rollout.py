@@ -81,7 +81,7 @@ def _episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
     return int(env_ss.generate_state(1)[0]), np.random.default_rng(policy_ss)
 
 
-def _stack_obs(env: TaskEnv, obs: dict[str, np.ndarray]) -> np.ndarray:
+def stack_obs(env: TaskEnv, obs: dict[str, np.ndarray]) -> np.ndarray:
     """Observations dict → ``[N, O]`` float32 over ``possible_agents``; 0.0 for missing agents."""
     size = env.observation_space(env.possible_agents[0]).shape[0]
     out = np.zeros((len(env.possible_agents), size), dtype=np.float32)
@@ -145,7 +145,7 @@ def rollout(
             pos, alv = [env.positions()], [env.alive()]
             steps = 0
             while env.agents:
-                actions = np.asarray(policy(_stack_obs(env, obs), rng), dtype=np.float32)
+                actions = np.asarray(policy(stack_obs(env, obs), rng), dtype=np.float32)
                 if actions.shape != (n, *act_shape):
                     raise ValueError(
                         f"policy: expected actions of shape {(n, *act_shape)}, got {actions.shape}"
