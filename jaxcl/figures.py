@@ -32,6 +32,13 @@ def _figure(ncols: int = 1, width: float = 6.0, height: float = 4.0):
     return fig
 
 
+def _save(fig, path: str | Path, **kwargs) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, **kwargs)
+    return path
+
+
 def _seed_dirs(strategy_dir: Path) -> list[Path]:
     return sorted(p for p in Path(strategy_dir).glob("seed*") if (p / "metrics.jsonl").exists())
 
@@ -81,10 +88,7 @@ def learning_curves(strategy_dirs: Mapping[str, str | Path], path: str | Path) -
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
 
 
 def progression_heatmap(
@@ -127,10 +131,7 @@ def progression_heatmap(
     fig.subplots_adjust(wspace=0.9)  # room for each panel's own task labels
     if im is not None:
         fig.colorbar(im, ax=fig.axes, label="evaluated success rate", shrink=0.8)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
+    return _save(fig, path, bbox_inches="tight")
 
 
 def validation_scatter(validation_jsons: Sequence[str | Path], path: str | Path) -> Path:
@@ -152,7 +153,4 @@ def validation_scatter(validation_jsons: Sequence[str | Path], path: str | Path)
         ax.set_ylabel("difficulty (− random return)")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
