@@ -214,7 +214,7 @@ def _report(size, seed, pool_rows, tables, comparisons, wall) -> str:
             f"| {_fmt(rows['parameter']['rho'])} | {_fmt(res['heldout']['rho'])} "
             f"| [md](table1/{family}/validation.md), [png](table1/{family}/validation.png) |"
         )
-    lines += ["", "## Curriculum pools ordered by complexity", ""]
+    lines += ["", "## Curriculum pools by ascending complexity (a curriculum always ends on the target, the last task)", ""]
     for name, records in pool_rows.items():
         lines += [
             f"**{name}** ([json](pools/{name}.json)): "
