@@ -214,7 +214,13 @@ def _report(size, seed, pool_rows, tables, comparisons, wall) -> str:
             f"| {_fmt(rows['parameter']['rho'])} | {_fmt(res['heldout']['rho'])} "
             f"| [md](table1/{family}/validation.md), [png](table1/{family}/validation.png) |"
         )
-    lines += ["", "## Curriculum pools by ascending complexity (a curriculum always ends on the target, the last task)", ""]
+    lines += [
+        "",
+        "## Curriculum pools by ascending complexity",
+        "",
+        "(A curriculum always ends on the pool's last task, the target, whatever its C.)",
+        "",
+    ]
     for name, records in pool_rows.items():
         lines += [
             f"**{name}** ([json](pools/{name}.json)): "
