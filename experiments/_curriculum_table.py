@@ -14,8 +14,14 @@ from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap
 from jaxcl.metadata import write_metadata
 
-SMOKE = dict(budget_steps=200, seeds=(0,), eval_every=4, eval_episodes=1, score_episodes=2,
-             maddpg={"hidden": (16, 16), "learning_starts": 64, "batch_size": 16})
+SMOKE = dict(
+    budget_steps=200,
+    seeds=(0,),
+    eval_every=4,
+    eval_episodes=1,
+    score_episodes=2,
+    maddpg={"hidden": (16, 16), "learning_starts": 64, "batch_size": 16},
+)
 
 
 def main(name, pool, strategies, defaults, doc):
@@ -44,16 +50,21 @@ def main(name, pool, strategies, defaults, doc):
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
-    summaries = run_strategies(pool, chosen, args.out, scheduler=sched, jobs=args.jobs,
-                               **settings)
+    summaries = run_strategies(pool, chosen, args.out, scheduler=sched, jobs=args.jobs, **settings)
     (args.out / "table.md").write_text(comparison_markdown(summaries))
     dirs = {s: args.out / s for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")
     progression_heatmap(dirs, args.out / "progression_heatmap.png")
-    write_metadata(args.out / "metadata.json", experiment=name, pool=pool, strategies=chosen,
-                   smoke=args.smoke, scheduler={"window": sched.window, "timeout": sched.timeout,
-                                                "threshold": sched.threshold},
-                   seeds=list(settings["seeds"]), budget_steps=settings["budget_steps"],
-                   wall_s=time.perf_counter() - t0,
-                   wall_s_per_strategy={s["strategy"]: s["wall_s"] for s in summaries})
+    write_metadata(
+        args.out / "metadata.json",
+        experiment=name,
+        pool=pool,
+        strategies=chosen,
+        smoke=args.smoke,
+        scheduler={"window": sched.window, "timeout": sched.timeout, "threshold": sched.threshold},
+        seeds=list(settings["seeds"]),
+        budget_steps=settings["budget_steps"],
+        wall_s=time.perf_counter() - t0,
+        wall_s_per_strategy={s["strategy"]: s["wall_s"] for s in summaries},
+    )
     print(comparison_markdown(summaries))

@@ -12,8 +12,17 @@ run needs millions of steps (a PPO run in a PettingZoo PR needed 6M to reach pos
 from _curriculum_table import main
 
 if __name__ == "__main__":
-    main("table2_multiwalker", "multiwalker-curriculum",
-         ["complexity", "random", "parameter", "reverse", "target"],
-         dict(budget_steps=12000, seeds=(0, 1, 2), eval_every=20, eval_episodes=3,
-              timeout=20, window=10),
-         __doc__)
+    main(
+        "table2_multiwalker",
+        "multiwalker-curriculum",
+        ["complexity", "random", "parameter", "reverse", "target"],
+        dict(
+            budget_steps=12000,
+            seeds=(0, 1, 2),
+            eval_every=20,
+            eval_episodes=3,
+            timeout=20,
+            window=10,
+        ),
+        __doc__,
+    )

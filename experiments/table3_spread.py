@@ -11,8 +11,17 @@ advances by timeout spends half the budget (5 tasks x 60 episodes) before the ta
 from _curriculum_table import main
 
 if __name__ == "__main__":
-    main("table3_spread", "spread-curriculum",
-         ["complexity", "parameter", "random", "reverse", "target"],
-         dict(budget_steps=15000, seeds=(0, 1, 2), eval_every=50, eval_episodes=5,
-              timeout=60, window=20),
-         __doc__)
+    main(
+        "table3_spread",
+        "spread-curriculum",
+        ["complexity", "parameter", "random", "reverse", "target"],
+        dict(
+            budget_steps=15000,
+            seeds=(0, 1, 2),
+            eval_every=50,
+            eval_episodes=5,
+            timeout=60,
+            window=20,
+        ),
+        __doc__,
+    )

@@ -314,8 +314,15 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
 
     first = summaries[0]
     mw = any(s["aggregate"]["final_displacement"]["mean"] is not None for s in summaries)
-    head = ["strategy", "final target return", "final target success", "completion rate",
-            "seeds reaching threshold", "env steps to threshold", "stability (std)"]
+    head = [
+        "strategy",
+        "final target return",
+        "final target success",
+        "completion rate",
+        "seeds reaching threshold",
+        "env steps to threshold",
+        "stability (std)",
+    ]
     if mw:
         head.insert(3, "package displacement")
     lines = [
@@ -328,10 +335,15 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
     ]
     for s in summaries:
         a = s["aggregate"]
-        row = [s["strategy"], cell(a["final_return"]), cell(a["final_success"]),
-               cell(a["completion_rate"]), f"{a['reached_threshold']}/{a['seeds']}",
-               cell(a["steps_to_threshold"], 0),
-               "—" if a["final_return"]["std"] is None else f"{a['final_return']['std']:.2f}"]
+        row = [
+            s["strategy"],
+            cell(a["final_return"]),
+            cell(a["final_success"]),
+            cell(a["completion_rate"]),
+            f"{a['reached_threshold']}/{a['seeds']}",
+            cell(a["steps_to_threshold"], 0),
+            "—" if a["final_return"]["std"] is None else f"{a['final_return']['std']:.2f}",
+        ]
         if mw:
             row.insert(3, cell(a["final_displacement"]))
         lines.append("| " + " | ".join(row) + " |")

@@ -44,10 +44,15 @@ def _seed_dirs(strategy_dir: Path) -> list[Path]:
 
 
 def _target_curve(run_dir: Path, target: str) -> tuple[np.ndarray, np.ndarray]:
-    ev = [r for r in read_jsonl(run_dir / "metrics.jsonl")
-          if r.get("type") == "eval" and r["task"] == target]
-    return (np.array([r["env_steps"] for r in ev], float),
-            np.array([r["return_mean"] for r in ev], float))
+    ev = [
+        r
+        for r in read_jsonl(run_dir / "metrics.jsonl")
+        if r.get("type") == "eval" and r["task"] == target
+    ]
+    return (
+        np.array([r["env_steps"] for r in ev], float),
+        np.array([r["return_mean"] for r in ev], float),
+    )
 
 
 def learning_curves(strategy_dirs: Mapping[str, str | Path], path: str | Path) -> Path:
@@ -121,8 +126,14 @@ def progression_heatmap(
                 count[order.index(r["task"]), b] += 1
         grid = np.where(count > 0, total / np.maximum(count, 1), np.nan)
         ax = fig.add_subplot(1, len(items), k + 1)
-        im = ax.imshow(grid, aspect="auto", vmin=0, vmax=1, cmap="viridis",
-                       extent=(0, budget, len(order) - 0.5, -0.5))
+        im = ax.imshow(
+            grid,
+            aspect="auto",
+            vmin=0,
+            vmax=1,
+            cmap="viridis",
+            extent=(0, budget, len(order) - 0.5, -0.5),
+        )
         ax.set_yticks(range(len(order)))
         ax.set_yticklabels(order, fontsize=6)
         ax.set_xlabel("environment steps", fontsize=8)

@@ -37,19 +37,59 @@ def test_summarize_run_reads_thresholds_completion_and_final(tmp_path):
     pool = ["a", "b", "t"]
     recs = [
         {"type": "episode", "episode": 0, "task": "a", "env_steps": 10},
-        {"type": "eval", "task": "t", "episodes_done": 1, "env_steps": 10, "return_mean": -5.0,
-         "success_rate": 0.6, "package_displacement": None},
-        {"type": "eval", "task": "a", "episodes_done": 1, "env_steps": 10, "return_mean": -1.0,
-         "success_rate": 0.9},
-        {"type": "advance", "reason": "threshold", "from_task": "a", "to_task": "b", "episode": 0,
-         "task_episodes": 1, "success_rate": 1.0},
+        {
+            "type": "eval",
+            "task": "t",
+            "episodes_done": 1,
+            "env_steps": 10,
+            "return_mean": -5.0,
+            "success_rate": 0.6,
+            "package_displacement": None,
+        },
+        {
+            "type": "eval",
+            "task": "a",
+            "episodes_done": 1,
+            "env_steps": 10,
+            "return_mean": -1.0,
+            "success_rate": 0.9,
+        },
+        {
+            "type": "advance",
+            "reason": "threshold",
+            "from_task": "a",
+            "to_task": "b",
+            "episode": 0,
+            "task_episodes": 1,
+            "success_rate": 1.0,
+        },
         {"type": "episode", "episode": 1, "task": "b", "env_steps": 20},
-        {"type": "eval", "task": "t", "episodes_done": 2, "env_steps": 20, "return_mean": -3.0,
-         "success_rate": 0.7, "package_displacement": None},
-        {"type": "eval", "task": "b", "episodes_done": 2, "env_steps": 20, "return_mean": -2.0,
-         "success_rate": 0.6},
-        {"type": "eval", "task": "t", "episodes_done": 3, "env_steps": 30, "return_mean": -4.0,
-         "success_rate": 0.5, "package_displacement": None},
+        {
+            "type": "eval",
+            "task": "t",
+            "episodes_done": 2,
+            "env_steps": 20,
+            "return_mean": -3.0,
+            "success_rate": 0.7,
+            "package_displacement": None,
+        },
+        {
+            "type": "eval",
+            "task": "b",
+            "episodes_done": 2,
+            "env_steps": 20,
+            "return_mean": -2.0,
+            "success_rate": 0.6,
+        },
+        {
+            "type": "eval",
+            "task": "t",
+            "episodes_done": 3,
+            "env_steps": 30,
+            "return_mean": -4.0,
+            "success_rate": 0.5,
+            "package_displacement": None,
+        },
     ]
     row = summarize_run(_write(tmp_path / "m.jsonl", recs), pool, "t")
     # 0.6 is not > 0.6: the target first passes at the second evaluation (20 steps, 2 episodes).
@@ -59,8 +99,9 @@ def test_summarize_run_reads_thresholds_completion_and_final(tmp_path):
     # a (0.9) and t (0.7) exceeded 0.6 at some evaluation, b (0.6) did not: 2 / 3.
     assert row["completion_rate"] == pytest.approx(2 / 3)
     assert row["sequence_progress"] == pytest.approx(2 / 3)  # trained on a and b, not yet t
-    assert row["advances"] == [{"reason": "threshold", "from_task": "a", "to_task": "b",
-                                "episode": 0}]
+    assert row["advances"] == [
+        {"reason": "threshold", "from_task": "a", "to_task": "b", "episode": 0}
+    ]
 
 
 def test_summarize_run_needs_a_target_evaluation(tmp_path):
@@ -79,8 +120,10 @@ def test_mean_ci_student_t():
 
 
 def test_aggregate_counts_seeds_reaching_threshold():
-    rows = [{"final_return": -1.0, "steps_to_threshold": 100},
-            {"final_return": -3.0, "steps_to_threshold": None}]
+    rows = [
+        {"final_return": -1.0, "steps_to_threshold": 100},
+        {"final_return": -3.0, "steps_to_threshold": None},
+    ]
     agg = aggregate(rows)
     assert agg["reached_threshold"] == 1 and agg["seeds"] == 2
     assert agg["final_return"]["std"] == pytest.approx(math.sqrt(2))  # stability
@@ -99,11 +142,20 @@ def test_tiny_comparison_end_to_end(tmp_path):
     pool = tmp_path / "pool.toml"
     pool.write_text(POOL)
     out = tmp_path / "cmp"
-    summary = run_comparison(ComparisonConfig(
-        pool=str(pool), strategy="complexity", budget_steps=120, out=out, seeds=(0,),
-        eval_every=5, eval_episodes=1, score_episodes=2,
-        scheduler=SchedulerConfig(window=2, timeout=4),
-        maddpg={"hidden": (8, 8), "learning_starts": 20, "batch_size": 8}))
+    summary = run_comparison(
+        ComparisonConfig(
+            pool=str(pool),
+            strategy="complexity",
+            budget_steps=120,
+            out=out,
+            seeds=(0,),
+            eval_every=5,
+            eval_episodes=1,
+            score_episodes=2,
+            scheduler=SchedulerConfig(window=2, timeout=4),
+            maddpg={"hidden": (8, 8), "learning_starts": 20, "batch_size": 8},
+        )
+    )
     saved = json.loads((out / "summary.json").read_text())
     assert saved["strategy"] == "complexity" and saved["target"] == "p-n2-m2"
     assert saved["order"][-1] == "p-n2-m2"  # the target is always last

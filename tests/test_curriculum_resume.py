@@ -32,14 +32,39 @@ n_landmarks = 2
 def _args(pool, out, budget):
     # Default MADDPG (learning_starts 1000 > these budgets): no update runs, so the test is about
     # the scheduler, counters and checkpoints, and stays fast.
-    return ["curriculum", "--pool", str(pool), "--strategy", "complexity", "--seeds", "0",
-            "--budget-steps", str(budget), "--window", "1", "--timeout", "3", "--threshold", "1.0",
-            "--eval-every", "1000", "--eval-episodes", "1", "--score-episodes", "1",
-            "--checkpoint-every", "2", "--out", str(out)]
+    return [
+        "curriculum",
+        "--pool",
+        str(pool),
+        "--strategy",
+        "complexity",
+        "--seeds",
+        "0",
+        "--budget-steps",
+        str(budget),
+        "--window",
+        "1",
+        "--timeout",
+        "3",
+        "--threshold",
+        "1.0",
+        "--eval-every",
+        "1000",
+        "--eval-episodes",
+        "1",
+        "--score-episodes",
+        "1",
+        "--checkpoint-every",
+        "2",
+        "--out",
+        str(out),
+    ]
 
 
 def _tasks(out):
-    return [r["task"] for r in read_jsonl(out / "seed0" / "metrics.jsonl") if r["type"] == "episode"]
+    return [
+        r["task"] for r in read_jsonl(out / "seed0" / "metrics.jsonl") if r["type"] == "episode"
+    ]
 
 
 def test_same_budget_for_every_strategy_and_smoke_cli(tmp_path, capsys):
@@ -63,8 +88,13 @@ def test_sigkill_mid_curriculum_then_resume_matches_an_uninterrupted_run(tmp_pat
 
     out = tmp_path / "killed"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.Popen([sys.executable, "-m", "jaxcl.cli", *_args(pool, out, 100000)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxcl.cli", *_args(pool, out, 100000)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     metrics = out / "seed0" / "metrics.jsonl"
     t0 = time.time()
     while not (metrics.exists() and len(_tasks(out)) >= 5):

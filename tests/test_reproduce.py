@@ -23,8 +23,16 @@ def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
 
 def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
     # 100 env steps per run: below learning_starts, so no update is compiled; a smoke size.
-    size = ReproduceSize(1, 1, 100, 50, curriculum_steps=100, curriculum_timeout=2,
-                         curriculum_eval_every=3, curriculum_eval_episodes=1)
+    size = ReproduceSize(
+        1,
+        1,
+        100,
+        50,
+        curriculum_steps=100,
+        curriculum_timeout=2,
+        curriculum_eval_every=3,
+        curriculum_eval_episodes=1,
+    )
     report = reproduce(tmp_path / "r", size, seed=0)
     text = report.read_text()
     for strategy in ("complexity", "parameter", "random", "reverse", "target"):
