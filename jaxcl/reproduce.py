@@ -103,10 +103,15 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
     out = Path(out_dir)
     ensure_writable_dir(out)
     t_start = time.perf_counter()
-    # Relative stage costs, from measured wall times of the quick size on 2 CPU cores.
-    weights = {"score curriculum pools": 1.0, **{f"validate {s}": 2.0 for s in VALIDATION.values()}}
-    weights.update({f"curriculum {p}": 12.0 for p in size.curriculum_pools})
-    weights["figures"] = 0.5
+    # Relative stage costs, from the quick size's measured wall times on 2 CPU cores (5 s, 3 s,
+    # 7 s, 85 s, 2 s); only used for the "about N s left" estimate.
+    weights = {
+        "score curriculum pools": 1.0,
+        "validate spread-validation": 0.6,
+        "validate multiwalker-validation": 1.4,
+        **{f"curriculum {p}": 17.0 for p in size.curriculum_pools},
+        "figures": 0.4,
+    }
     stages = _Stages(weights)
     progress = sys.stdout.isatty()
 
