@@ -60,7 +60,8 @@ def load_trajectory_file(path: Path) -> dict[str, np.ndarray]:
 
 @dataclasses.dataclass(frozen=True)
 class Score:
-    """Score recorded trajectories (TRAJ.npz) with the coordination-complexity metric."""
+    """Score recorded trajectories (TRAJ.npz), or every task of a suite (--suite: random-policy
+    rollouts, table sorted by combined complexity), with the coordination-complexity metric."""
 
     traj: Annotated[Path | None, tyro.conf.Positional] = None
     """.npz with positions [B,T,N,D] and optional alive [B,T,N], n_goals, local_ratio."""

@@ -170,9 +170,9 @@ def test_tiny_comparison_end_to_end(tmp_path):
     assert summary["aggregate"]["seeds"] == 1
 
 
-def test_curriculum_cli_bad_seeds(capsys):
+def test_curriculum_cli_bad_seeds(tmp_path, capsys):
     from jaxcl.cli import main
 
-    assert main(["curriculum", "--seeds", "0,x", "--out", "/tmp/unused-jaxcl"]) != 0
+    assert main(["curriculum", "--seeds", "0,x", "--out", str(tmp_path / "unused")]) != 0
     err = capsys.readouterr().err
     assert "--seeds" in err and len(err.strip().splitlines()) == 1
