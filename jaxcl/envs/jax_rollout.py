@@ -1,0 +1,425 @@
+"""Random-policy rollouts and scoring of a whole pool of spread tasks in **one** compiled program.
+
+The PettingZoo path (:func:`jaxcl.envs.rollout` + :func:`jaxcl.metrics.coordination_complexity`)
+runs one episode at a time on the host. Here every task × every episode of a pool of
+:class:`~jaxcl.tasks.SpreadTask` runs on :class:`~jaxcl.envs.jax_spread.JaxSpread` inside one
+``jit``: ``vmap`` over tasks (task-as-data :class:`~jaxcl.envs.jax_spread.SpreadParams`) and over
+episodes, ``lax.scan`` over time up to the pool's longest ``max_cycles``. :func:`score_pool` runs
+the metric kernel (:func:`jaxcl.metrics.batched.batch_scores_minor`) in the same program, so
+positions never leave the device. There is no JAX MultiWalker: MultiWalker tasks are refused here
+(:func:`jaxcl.validation.runner.score_tasks` sends them through PettingZoo).
+
+Shape legend: ``K`` tasks, ``E`` episodes per task, ``T = n_steps + 1`` frames, ``N = n_max``
+agent slots, ``L = l_max`` landmark slots, ``D = 2`` space, ``A = 5`` actions.
+
+Frames follow :mod:`jaxcl.envs.rollout`: frame 0 is the state after ``reset``, frame ``t`` the
+state after step ``t``. Steps past a task's own ``max_cycles`` are **padding**: ``alive = False``,
+``positions = 0.0``, no reward, the state frozen. Absent agent slots are never alive and hold 0.0.
+
+Policy: uniform random actions in ``[0, 1]^5`` (as :func:`jaxcl.envs.random_policy` on mpe2's
+``Box(0, 1, (5,))``) for every slot; absent slots' actions are ignored by the env.
+
+Seeding (common random numbers): episode ``e`` of **every** task uses the same typed key
+``jax.random.key(s_e)`` with ``s_e`` the 32-bit environment seed the PettingZoo path derives
+from ``SeedSequence([seed, e])`` (so :attr:`Trajectories.episode_seeds` is the same array on both
+backends; the streams differ, mpe2 draws from NumPy). The key is split into a reset key and an
+action key; the actions of step ``t`` are drawn from ``fold_in(action_key, t)``. Draws have the
+slot axis leading and JAX's partitionable threefry (the default since JAX 0.5) generates each
+element from its own counter, so agent slot ``i`` of a task gets the same spawn and actions
+whatever ``n_max``, ``l_max`` or ``n_steps`` the program has: a task scored alone equals the
+same task inside a bigger pool (tested), and tasks that share slots share their random numbers.
+The first ``k`` episodes of an ``E``-episode batch equal a ``k``-episode batch.
+
+Compilation: the program's shapes are fixed by ``(n_max, l_max, n_steps, K, E)``; task
+parameters and ``theta``/``alpha``/``weights`` are traced, so a pool compiles once whatever its
+task mix, and the host entry points keep one compiled program per shape.
+
+Example:
+    >>> from jaxcl.envs.jax_rollout import rollout_tasks
+    >>> from jaxcl.tasks import SpreadTask
+    >>> tasks = [SpreadTask("a", 2, 2, max_cycles=5), SpreadTask("b", 3, 1, max_cycles=8)]
+    >>> trajs = rollout_tasks(tasks, episodes=4, seed=0)
+    >>> [t.positions.shape for t in trajs]  # [B, T, N, D] with each task's own T and N
+    [(4, 6, 2, 2), (4, 9, 3, 2)]
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jaxcl.envs.jax_spread import ACT_DIM, ACT_HIGH, ACT_LOW, JaxSpread, SpreadParams
+from jaxcl.envs.rollout import Trajectories, _episode_seeds
+from jaxcl.metrics import DEFAULT_ALPHA, DEFAULT_THETA, DEFAULT_WEIGHTS, ComplexityScores
+from jaxcl.metrics.batched import batch_scores_minor
+from jaxcl.tasks import SpreadTask
+
+
+class PoolRollout(NamedTuple):
+    """Device arrays of ``E`` episodes of each of ``K`` tasks, padded to the program's shapes.
+
+    Attributes:
+        positions: ``[K, E, T, N, 2]`` float32 agent positions (mpe2 world units); 0.0 where
+            not alive.
+        alive: ``[K, E, T, N]`` bool, True = a present agent at a real frame (frame
+            ``t <= max_cycles`` of its task).
+        returns: ``[K, E, N]`` float32 per-agent undiscounted return; 0.0 in absent slots.
+        success: ``[K, E]`` bool, every landmark was covered after some step.
+        length: ``[K, E]`` int32, real steps of the episode (the task's ``max_cycles``).
+    """
+
+    positions: jax.Array  # [K, E, T, N, 2]
+    alive: jax.Array  # [K, E, T, N] bool
+    returns: jax.Array  # [K, E, N]
+    success: jax.Array  # [K, E] bool
+    length: jax.Array  # [K, E] int32
+
+
+class PoolOutcome(NamedTuple):
+    """What :func:`score_pool` keeps of the rollout besides the scores (positions stay inside).
+
+    Attributes:
+        returns: ``[K, E, N]`` float32 per-agent return; 0.0 in absent slots.
+        success: ``[K, E]`` bool.
+        length: ``[K, E]`` int32.
+    """
+
+    returns: jax.Array  # [K, E, N]
+    success: jax.Array  # [K, E] bool
+    length: jax.Array  # [K, E] int32
+
+
+class PoolScores(NamedTuple):
+    """Host result of :func:`score_spread_tasks`, one entry per task in input order.
+
+    Attributes:
+        scores: per task, :class:`~jaxcl.metrics.ComplexityScores` of ``[E]`` float32 arrays.
+        returns: per task, ``[E, n_agents]`` float32 per-agent returns.
+        success: per task, ``[E]`` bool.
+        length: per task, ``[E]`` int64.
+        episode_seeds: ``[E]`` int64, episode ``e``'s key is ``jax.random.key(episode_seeds[e])``.
+        compile_s: seconds spent tracing and compiling the program (0.0 when this shape was
+            already compiled in the process).
+        run_s: wall seconds of the compiled program (rollouts and metric, results on the host).
+    """
+
+    scores: list[ComplexityScores]
+    returns: list[np.ndarray]
+    success: list[np.ndarray]
+    length: list[np.ndarray]
+    episode_seeds: np.ndarray
+    compile_s: float
+    run_s: float
+
+
+# --------------------------------------------------------------------------------- device side
+
+
+def rollout_episode(
+    env: JaxSpread, params: SpreadParams, key: jax.Array, n_steps: int
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+    """One uniform-random episode of one task, ``n_steps`` scan steps (static).
+
+    Args:
+        env: the program (static).
+        params: one task (unbatched :class:`SpreadParams`).
+        key: a typed key (``jax.random.key``); split into reset and action keys.
+        n_steps: scan length; steps ``t > params.max_cycles`` are padding.
+
+    Returns:
+        ``(positions [T, N, 2], alive [T, N] bool, returns [N], success [] bool, length []
+        int32)`` with ``T = n_steps + 1``.
+    """
+    reset_key, action_key = jax.random.split(key)
+    _, state = env.reset(reset_key, params)
+    mask = params.agent_mask  # [N]
+    pos0 = env.positions(state)  # [N, 2], 0.0 in absent slots
+
+    def body(state, t):
+        actions = jax.random.uniform(
+            jax.random.fold_in(action_key, t), (env.n_max, ACT_DIM), jnp.float32, ACT_LOW, ACT_HIGH
+        )  # [N, A]
+        _, new, reward, _ = env.step_env(state, actions)
+        real = t < params.max_cycles  # this scan step is step t + 1 of the episode
+        state = jax.tree.map(lambda n, o: jnp.where(real, n, o), new, state)
+        alive = mask & real  # [N]
+        pos = jnp.where(alive[:, None], new.p_pos, 0.0)  # [N, 2]
+        return state, (pos, alive, jnp.where(real, reward, 0.0))
+
+    state, (pos, alive, rewards) = lax.scan(body, state, jnp.arange(n_steps))
+    positions = jnp.concatenate([pos0[None], pos], axis=0)  # [T, N, 2]
+    alive = jnp.concatenate([mask[None], alive], axis=0)  # [T, N]
+    length = jnp.minimum(params.max_cycles, n_steps).astype(jnp.int32)
+    return positions, alive, jnp.sum(rewards, axis=0), state.success, length
+
+
+def rollout_pool(
+    env: JaxSpread, params: SpreadParams, keys: jax.Array, n_steps: int
+) -> PoolRollout:
+    """``E`` episodes of each of ``K`` tasks; pure and jittable (``env``, ``n_steps`` static).
+
+    Args:
+        env: the program; its slots must fit every task (:meth:`JaxSpread.for_tasks`).
+        params: the pool, :class:`SpreadParams` stacked on a leading ``[K]`` axis
+            (:meth:`JaxSpread.pool_params`).
+        keys: ``[E]`` typed keys; episode ``e`` of every task uses ``keys[e]`` (common random
+            numbers across tasks).
+        n_steps: scan length, normally the pool's largest ``max_cycles`` (a task with a larger
+            ``max_cycles`` is cut at ``n_steps``).
+
+    Returns:
+        :class:`PoolRollout` with ``T = n_steps + 1`` frames.
+    """
+    episode = functools.partial(rollout_episode, env, n_steps=n_steps)
+    per_task = jax.vmap(episode, in_axes=(None, 0))  # over episodes: keys [E]
+    out = jax.vmap(per_task, in_axes=(0, None))(params, keys)  # over tasks: params [K]
+    return PoolRollout(*out)
+
+
+def score_pool(
+    env: JaxSpread,
+    params: SpreadParams,
+    keys: jax.Array,
+    n_steps: int,
+    theta: jax.Array,
+    alpha: jax.Array,
+    weights: jax.Array,
+) -> tuple[ComplexityScores, PoolOutcome]:
+    """Rollouts and the coordination-complexity metric in one pure, jittable function.
+
+    Each episode is scored with its task's ``n_goals = n_landmarks`` and ``local_ratio``
+    (DESIGN.md §2); padded frames and absent slots are not alive, so they change no score.
+
+    Args:
+        env, params, keys, n_steps: as :func:`rollout_pool` (``env`` and ``n_steps`` static).
+        theta: scalar contact radius (traced).
+        alpha: scalar interference scale (traced).
+        weights: ``[3]`` ``(w_H, w_I, w_O)`` (traced).
+
+    Returns:
+        ``(scores, outcome)``: :class:`~jaxcl.metrics.ComplexityScores` of ``[K, E]`` float32
+        arrays and the :class:`PoolOutcome` (returns, success, length).
+    """
+    roll = rollout_pool(env, params, keys, n_steps)
+    k, e, t, n, d = roll.positions.shape
+    # The metric kernel computes batch-minor; the batch is task-major: b = k·E + e.
+    x = jnp.transpose(roll.positions.reshape(k * e, t, n, d), (1, 2, 3, 0))  # [T, N, D, K·E]
+    a = jnp.transpose(roll.alive.reshape(k * e, t, n), (1, 2, 0))  # [T, N, K·E]
+    n_goals = jnp.sum(params.landmark_mask, axis=-1).astype(jnp.float32)  # [K]
+    n_goals = jnp.repeat(n_goals, e)  # [K·E]
+    lam = jnp.repeat(params.local_ratio.astype(jnp.float32), e)  # [K·E]
+    scores = batch_scores_minor(x, a, n_goals, lam, theta, alpha, weights)
+    scores = ComplexityScores(*(v.reshape(k, e) for v in scores))  # [K, E] each
+    return scores, PoolOutcome(roll.returns, roll.success, roll.length)
+
+
+def _keys(seeds: jax.Array) -> jax.Array:
+    """``[E]`` uint32 episode seeds → ``[E]`` typed keys (``jax.random.key(seed)`` each)."""
+    return jax.vmap(jax.random.key)(seeds)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "n_steps"))
+def _rollout_from_seeds(env, params, seeds, n_steps):
+    return rollout_pool(env, params, _keys(seeds), n_steps)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "n_steps"))
+def _score_from_seeds(env, params, seeds, n_steps, theta, alpha, weights):
+    return score_pool(env, params, _keys(seeds), n_steps, theta, alpha, weights)
+
+
+# --------------------------------------------------------------------------------- host side
+
+
+def episode_seeds(seed: int, episodes: int) -> np.ndarray:
+    """``[E]`` int64 episode seeds, equal to :attr:`Trajectories.episode_seeds` of the
+    PettingZoo path (from ``SeedSequence([seed, e])``).
+
+    Raises:
+        ValueError: ``episodes < 1`` or a negative or non-integer seed (the field is named).
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+    return np.array([_episode_seeds(int(seed), e)[0] for e in range(episodes)], np.int64)
+
+
+def _pool(tasks: Sequence[SpreadTask]) -> tuple[JaxSpread, SpreadParams, int]:
+    """The smallest program for ``tasks``, their stacked params and the scan length."""
+    tasks = list(tasks)
+    env = JaxSpread.for_tasks(tasks)  # ValueError for an empty list or a non-spread task
+    return env, env.pool_params(tasks), max(t.max_cycles for t in tasks)
+
+
+def rollout_tasks(tasks: Sequence[SpreadTask], episodes: int, seed: int) -> list[Trajectories]:
+    """Random-policy rollouts of every task in one compiled program → one
+    :class:`~jaxcl.envs.Trajectories` per task, in the PettingZoo path's format.
+
+    Args:
+        tasks: spread tasks (any mix of agent/landmark counts, ``local_ratio``, ``max_cycles``).
+        episodes: ``E >= 1`` per task.
+        seed: non-negative integer; episode ``e`` of every task uses the same key.
+
+    Returns:
+        Per task: ``positions [E, T_k, n_k, 2]`` with ``T_k = max_cycles + 1`` and ``n_k`` the
+        task's agents (see :func:`to_trajectories`).
+
+    Raises:
+        ValueError: no task, a non-spread task (there is no JAX MultiWalker), ``episodes < 1`` or
+            a bad seed.
+    """
+    seeds = episode_seeds(seed, episodes)
+    env, params, n_steps = _pool(tasks)
+    roll = _rollout_from_seeds(env, params, jnp.asarray(seeds.astype(np.uint32)), n_steps)
+    return to_trajectories(tasks, roll, seeds)
+
+
+def to_trajectories(
+    tasks: Sequence[SpreadTask], rollout: PoolRollout, episode_seeds: np.ndarray
+) -> list[Trajectories]:
+    """Cuts a :class:`PoolRollout` into one :class:`~jaxcl.envs.Trajectories` per task.
+
+    The result is in the format of :func:`jaxcl.envs.rollout`, so everything downstream
+    (:func:`~jaxcl.envs.score_task`, :func:`~jaxcl.validation.runner.score_many`, ``.npz`` files)
+    works unchanged: ``N`` = the task's own ``n_agents`` slots, ``T = max_cycles + 1`` frames (a
+    spread episode always runs to ``max_cycles``), ``positions`` float32, ``alive`` bool,
+    ``returns [E, N]`` float32, ``success [E]`` bool, ``length [E]`` int64,
+    ``package_displacement [E]`` NaN, ``episode_seeds [E]`` int64,
+    ``position_scale = "identity"``.
+
+    Args:
+        tasks: the ``K`` tasks of the rollout, in its order.
+        rollout: :class:`PoolRollout` (device or host arrays).
+        episode_seeds: ``[E]`` the seeds the keys were made from (:func:`episode_seeds`).
+
+    Raises:
+        ValueError: ``tasks`` does not match the rollout's ``K`` axis or its slots.
+    """
+    pos, alive, returns, success, length = (np.asarray(v) for v in rollout)
+    k, e, t, n, _ = pos.shape
+    if len(tasks) != k:
+        raise ValueError(f"tasks: {len(tasks)} tasks for a rollout of K = {k}")
+    seeds = np.asarray(episode_seeds, np.int64)
+    if seeds.shape != (e,):
+        raise ValueError(f"episode_seeds: expected shape ({e},), got {seeds.shape}")
+    out = []
+    for i, task in enumerate(tasks):
+        t_k, n_k = task.max_cycles + 1, task.n_agents
+        if t_k > t or n_k > n:
+            raise ValueError(
+                f"task {task.name!r}: {n_k} agents and {t_k} frames do not fit a rollout of "
+                f"N = {n}, T = {t}"
+            )
+        out.append(
+            Trajectories(
+                positions=np.ascontiguousarray(pos[i, :, :t_k, :n_k]),
+                alive=np.ascontiguousarray(alive[i, :, :t_k, :n_k]),
+                returns=np.ascontiguousarray(returns[i, :, :n_k], np.float32),
+                success=success[i].astype(bool),
+                length=length[i].astype(np.int64),
+                package_displacement=np.full(e, np.nan, np.float32),
+                episode_seeds=seeds.copy(),
+                position_scale="identity",
+            )
+        )
+    return out
+
+
+def _hyper(theta, alpha, weights) -> tuple[np.float32, np.float32, np.ndarray]:
+    """Host checks of the metric hyper-parameters (as :func:`coordination_complexity`)."""
+    vals = []
+    for name, v in (("theta", theta), ("alpha", alpha)):
+        try:
+            f = float(np.asarray(v, np.float64))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{name}: expected a finite scalar, got {v!r}") from err
+        if not np.isfinite(f) or f < 0:
+            raise ValueError(f"{name}: expected a finite value >= 0.0, got {f}")
+        vals.append(np.float32(f))
+    w = np.asarray(weights, np.float64)
+    if w.shape != (3,) or not np.isfinite(w).all():
+        raise ValueError(f"weights: expected 3 finite numbers (w_H, w_I, w_O), got {weights!r}")
+    return vals[0], vals[1], w.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_score(env: JaxSpread, n_steps: int, k: int, e: int):
+    """The compiled :func:`score_pool` program for one shape, with its compile seconds."""
+    t0 = time.perf_counter()
+    params = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((k, *x.shape), x.dtype),
+        env.task_params(SpreadTask("shape", 1, 1)),
+    )
+    f32 = jax.ShapeDtypeStruct((), jnp.float32)
+    compiled = _score_from_seeds.lower(
+        env,
+        params,
+        jax.ShapeDtypeStruct((e,), jnp.uint32),
+        n_steps,
+        f32,
+        f32,
+        jax.ShapeDtypeStruct((3,), jnp.float32),
+    ).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def score_spread_tasks(
+    tasks: Sequence[SpreadTask],
+    episodes: int,
+    seed: int,
+    *,
+    theta: float = DEFAULT_THETA,
+    alpha: float = DEFAULT_ALPHA,
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+) -> PoolScores:
+    """Rolls out and scores ``episodes`` uniform-random episodes of every task in one program.
+
+    The JAX counterpart of ``[score_task(t, rollout(t, E, seed)) for t in tasks]``: same
+    policy, same metric, same per-task ``n_goals``/``local_ratio``, different random streams
+    (module docstring). The program is compiled once per ``(n_max, l_max, max max_cycles, K,
+    E)`` and kept for the process; ``theta``, ``alpha`` and ``weights`` are traced.
+
+    Args:
+        tasks: ``K >= 1`` spread tasks.
+        episodes: ``E >= 1`` per task.
+        seed: non-negative integer.
+        theta, alpha, weights: metric hyper-parameters (DESIGN.md §2).
+
+    Returns:
+        :class:`PoolScores` (per-task scores, returns, success, length; timings).
+
+    Raises:
+        ValueError: no task, a non-spread task (there is no JAX MultiWalker), ``episodes < 1``,
+            a bad seed or a bad hyper-parameter (the field is named).
+    """
+    seeds = episode_seeds(seed, episodes)
+    hyper = _hyper(theta, alpha, weights)
+    tasks = list(tasks)
+    env, params, n_steps = _pool(tasks)
+    hits = _compiled_score.cache_info().hits
+    compiled, compile_s = _compiled_score(env, n_steps, len(tasks), int(episodes))
+    if _compiled_score.cache_info().hits > hits:
+        compile_s = 0.0
+    t0 = time.perf_counter()
+    scores, outcome = compiled(params, jnp.asarray(seeds.astype(np.uint32)), *hyper)
+    scores, outcome = jax.device_get((scores, outcome))
+    run_s = time.perf_counter() - t0
+    return PoolScores(
+        scores=[ComplexityScores(*(np.asarray(v[i]) for v in scores)) for i in range(len(tasks))],
+        returns=[
+            np.asarray(outcome.returns[i, :, : t.n_agents], np.float32) for i, t in enumerate(tasks)
+        ],
+        success=[np.asarray(outcome.success[i], bool) for i in range(len(tasks))],
+        length=[np.asarray(outcome.length[i], np.int64) for i in range(len(tasks))],
+        episode_seeds=seeds,
+        compile_s=compile_s,
+        run_s=run_s,
+    )
