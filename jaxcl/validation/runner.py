@@ -22,10 +22,21 @@ from jaxcl.metrics import (
     ComplexityScores,
     coordination_complexity,
 )
-from jaxcl.tasks import Suite, Task, load_suite
+from jaxcl.tasks import SpreadTask, Suite, Task, load_suite
 from jaxcl.validation.report import validate_table, write_validation_outputs
 
 _COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
+
+
+#: Rollout backends of :func:`score_tasks`.
+BACKENDS = ("jax", "pettingzoo")
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else a ValueError naming ``backend``."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {backend!r}")
+    return backend
 
 
 def score_tasks(
@@ -33,6 +44,7 @@ def score_tasks(
     episodes: int,
     seed: int,
     *,
+    backend: str = "jax",
     progress: bool | None = None,
     theta: float = DEFAULT_THETA,
     alpha: float = DEFAULT_ALPHA,
@@ -40,14 +52,26 @@ def score_tasks(
 ) -> list[dict]:
     """Rolls out ``episodes`` uniform-random episodes per task and scores them.
 
-    Every task uses the same ``seed`` (episode ``e`` of every task draws from
-    ``SeedSequence([seed, e])``, see :func:`jaxcl.envs.rollout`).
+    Backends:
+
+    * ``"jax"`` (default): the spread tasks of the list are rolled out **and** scored in one
+      compiled program (:func:`jaxcl.envs.jax_rollout.score_spread_tasks`, pure-JAX Simple
+      Spread); MultiWalker tasks still go through PettingZoo, since there is no JAX MultiWalker.
+    * ``"pettingzoo"``: every task runs on its real PettingZoo env (:func:`jaxcl.envs.rollout`)
+      and the whole list is scored in one batched metric call (:func:`score_many`).
+
+    Every task uses the same ``seed``: episode ``e`` of every task draws from
+    ``SeedSequence([seed, e])`` (PettingZoo) or from the key made of the same episode seed (JAX),
+    so tasks are compared on common random numbers. The two backends draw different random
+    streams (mpe2 uses NumPy), so their numbers agree within sampling error, not exactly.
 
     Args:
         tasks: the tasks, any families.
         episodes: ``K >= 1`` episodes per task.
         seed: non-negative integer.
-        progress: tqdm bars over tasks and episodes; ``None`` = only when stdout is a terminal.
+        backend: ``"jax"`` or ``"pettingzoo"``.
+        progress: tqdm bars over PettingZoo tasks and episodes; ``None`` = only when stdout is a
+            terminal (the JAX program has no bar).
         theta, alpha, weights: metric hyper-parameters.
 
     Returns:
@@ -55,39 +79,90 @@ def score_tasks(
         "local_ratio", "episodes", "entropy": {"mean", "std"}, "interference": {…},
         "goal_overlap": {…}, "combined": {…}, "random_return" (mean over episodes of the mean
         per-agent return), "random_return_std", "random_success" (fraction of episodes),
-        "mean_length", "package_displacement" (MultiWalker mean; None for spread),
-        "rollout_s", "metric_s" (first call, with compilation), "metric_steady_s" (compiled)}``;
-        the suite is scored in one metric call whose time is shared out per episode.
+        "mean_length", "package_displacement" (MultiWalker mean; None for spread), "backend"
+        (``"jax"`` or ``"pettingzoo"``: the path that produced the record), "rollout_s",
+        "metric_s", "metric_steady_s", "compile_s"}``. Timings are shared out per episode of
+        the call they come from. PettingZoo: ``rollout_s`` is the task's own rollout time, the
+        list is scored in one metric call, ``metric_s`` is its first call (with compilation),
+        ``metric_steady_s`` a second, compiled call and ``compile_s`` their difference. JAX: one
+        program rolls out and scores, ``rollout_s`` is its compiled wall (results on the host)
+        and includes the metric, so ``metric_s = metric_steady_s = 0.0``; ``compile_s`` is its
+        trace and compile time (0.0 when the shape was compiled earlier in the process).
+
+    Raises:
+        ValueError: an unknown ``backend``, ``episodes < 1`` or a bad seed.
     """
-    show = sys.stdout.isatty() if progress is None else bool(progress)
-    bar = None
-    if show:
-        from tqdm.auto import tqdm
+    check_backend(backend)
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
+    hyper = {"theta": theta, "alpha": alpha, "weights": weights}
+    jax_idx = [i for i, t in enumerate(tasks) if backend == "jax" and isinstance(t, SpreadTask)]
+    pz_idx = [i for i in range(len(tasks)) if i not in set(jax_idx)]
+    # Per task: (backend, scores, per-agent returns [B, N], success, length, displacement, times)
+    results: dict[int, tuple] = {}
+    if jax_idx:
+        from jaxcl.envs.jax_rollout import score_spread_tasks
 
-        bar = tqdm(total=len(tasks), desc="tasks", unit="task")
-    trajectories, rollout_s = [], []
-    for task in tasks:
-        t0 = time.perf_counter()
-        trajectories.append(rollout(task, episodes, seed, progress=show))
-        rollout_s.append(time.perf_counter() - t0)
+        pool = score_spread_tasks([tasks[i] for i in jax_idx], episodes, seed, **hyper)
+        share = 1.0 / len(jax_idx)  # every task has the same number of episodes
+        nan = np.full(episodes, np.nan, np.float32)
+        for j, i in enumerate(jax_idx):
+            times = (pool.run_s * share, 0.0, 0.0, pool.compile_s * share)
+            results[i] = (
+                "jax",
+                pool.scores[j],
+                pool.returns[j],
+                pool.success[j],
+                pool.length[j],
+                nan,
+                times,
+            )
+    if pz_idx:
+        show = sys.stdout.isatty() if progress is None else bool(progress)
+        bar = None
+        if show:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(pz_idx), desc="tasks", unit="task")
+        trajectories, rollout_s = [], []
+        for i in pz_idx:
+            t0 = time.perf_counter()
+            trajectories.append(rollout(tasks[i], episodes, seed, progress=show))
+            rollout_s.append(time.perf_counter() - t0)
+            if bar is not None:
+                bar.update(1)
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            bar.close()
 
-    t0 = time.perf_counter()
-    scores = score_many(tasks, trajectories, theta=theta, alpha=alpha, weights=weights)
-    metric_s = time.perf_counter() - t0
-    # Again, compiled: the steady-state cost (the first call above includes XLA compilation).
-    t0 = time.perf_counter()
-    score_many(tasks, trajectories, theta=theta, alpha=alpha, weights=weights)
-    metric_steady_s = time.perf_counter() - t0
+        pz_tasks = [tasks[i] for i in pz_idx]
+        t0 = time.perf_counter()
+        scores = score_many(pz_tasks, trajectories, **hyper)
+        metric_s = time.perf_counter() - t0
+        # Again, compiled: the steady-state cost (the first call above includes XLA compilation).
+        t0 = time.perf_counter()
+        score_many(pz_tasks, trajectories, **hyper)
+        metric_steady_s = time.perf_counter() - t0
+        total = sum(len(tr.length) for tr in trajectories)
+        for i, traj, task_scores, t_roll in zip(
+            pz_idx, trajectories, scores, rollout_s, strict=True
+        ):
+            # One batched call scores the whole list; its time is shared out per episode.
+            share = len(traj.length) / total
+            first, steady = metric_s * share, metric_steady_s * share
+            results[i] = (
+                "pettingzoo",
+                task_scores,
+                traj.returns,
+                traj.success,
+                traj.length,
+                traj.package_displacement,
+                (t_roll, first, steady, max(first - steady, 0.0)),
+            )
 
     records = []
-    for task, traj, task_scores, t_roll in zip(tasks, trajectories, scores, rollout_s, strict=True):
-        per_agent = traj.returns.mean(axis=1)  # [B]: mean over the task's agents
-        disp = traj.package_displacement
-        share = len(traj.length) / sum(len(tr.length) for tr in trajectories)
+    for i, task in enumerate(tasks):
+        used, task_scores, returns, success, length, disp, times = results[i]
+        per_agent = np.asarray(returns).mean(axis=1)  # [B]: mean over the task's agents
         rec = {
             "name": task.name,
             "family": task.family,
@@ -99,16 +174,18 @@ def score_tasks(
         for key, values in zip(_COMPONENTS, task_scores, strict=True):
             values = np.asarray(values, np.float64)
             rec[key] = {"mean": float(values.mean()), "std": float(values.std())}
+        rollout_t, metric_t, steady_t, compile_t = times
         rec.update(
             random_return=float(per_agent.mean()),
             random_return_std=float(per_agent.std()),
-            random_success=float(np.mean(traj.success)),
-            mean_length=float(np.mean(traj.length)),
+            random_success=float(np.mean(success)),
+            mean_length=float(np.mean(length)),
             package_displacement=None if np.all(np.isnan(disp)) else float(np.nanmean(disp)),
-            rollout_s=t_roll,
-            # One batched call scores the whole suite; its time is shared out per episode.
-            metric_s=metric_s * share,
-            metric_steady_s=metric_steady_s * share,
+            backend=used,
+            rollout_s=rollout_t,
+            metric_s=metric_t,
+            metric_steady_s=steady_t,
+            compile_s=compile_t,
         )
         records.append(rec)
     return records
@@ -172,6 +249,7 @@ def validate_suite(
     out_dir: str | Path,
     *,
     difficulty: str = "return",
+    backend: str = "jax",
     progress: bool | None = None,
     n_permutations: int = 10000,
     n_boot: int = 2000,
@@ -190,6 +268,8 @@ def validate_suite(
         out_dir: output directory (created).
         difficulty: ``"return"`` (negated mean per-agent random return) or ``"success"``
             (1 − random success rate).
+        backend: rollout backend of :func:`score_tasks`, ``"jax"`` (spread in pure JAX,
+            MultiWalker on PettingZoo, there is no JAX MultiWalker) or ``"pettingzoo"``.
         progress: progress bars; ``None`` = only on a terminal.
         n_permutations: permutations per p-value.
         n_boot: bootstrap resamples per interval.
@@ -198,12 +278,14 @@ def validate_suite(
         ``{family: result}`` with each result as written to its ``validation.json``.
 
     Raises:
-        ValueError: unknown suite, a family with fewer than 4 tasks, a non-writable ``out_dir``.
+        ValueError: unknown suite or ``backend``, a family with fewer than 4 tasks, a
+            non-writable ``out_dir``.
     """
+    check_backend(backend)
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
     out_dir = Path(out_dir)
     ensure_writable_dir(out_dir)
-    records = score_tasks(suite.tasks, episodes, seed, progress=progress)
+    records = score_tasks(suite.tasks, episodes, seed, backend=backend, progress=progress)
     results = {}
     for family in suite.families:
         fam_records = [r for r in records if r["family"] == family]
@@ -218,7 +300,8 @@ def validate_suite(
         extra = {r["name"]: r for r in fam_records}
         for row in table["tasks"]:
             rec = extra[row["name"]]
-            for key in ("random_return_std", "mean_length", "package_displacement", "rollout_s"):
+            keys = ("random_return_std", "mean_length", "package_displacement", "backend")
+            for key in (*keys, "rollout_s"):
                 row[key] = rec[key]
             for key in _COMPONENTS:
                 row[f"{key}_std"] = rec[key]["std"]
@@ -227,10 +310,13 @@ def validate_suite(
             "family": family,
             "episodes": int(episodes),
             "seed": int(seed),
+            # The path that produced this family's records (MultiWalker: always PettingZoo).
+            "backend": "+".join(sorted({r["backend"] for r in fam_records})),
             **table,
             "rollout_s": float(sum(r["rollout_s"] for r in fam_records)),
             "metric_s": float(sum(r["metric_s"] for r in fam_records)),
             "metric_steady_s": float(sum(r["metric_steady_s"] for r in fam_records)),
+            "compile_s": float(sum(r["compile_s"] for r in fam_records)),
         }
         target = out_dir if len(suite.families) == 1 else out_dir / family
         write_validation_outputs(target, result)
