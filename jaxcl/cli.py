@@ -72,6 +72,9 @@ class Score:
     """Random-policy episodes per task (with --suite)."""
     seed: int = 0
     """Rollout seed (with --suite)."""
+    backend: Literal["jax", "pettingzoo"] = "jax"
+    """Rollouts (with --suite): jax = spread tasks rolled out and scored in one compiled JAX
+    program; pettingzoo = the real PettingZoo envs. MultiWalker always runs on PettingZoo."""
     n_goals: float | None = None
     """Goal count (overrides the file's n_goals)."""
     local_ratio: float | None = None
@@ -103,10 +106,12 @@ class Score:
             suite.tasks,
             self.episodes,
             self.seed,
+            backend=self.backend,
             theta=self.theta,
             alpha=self.alpha,
             weights=self.weights,
         )
+        used = "+".join(sorted({r["backend"] for r in records}))
         records.sort(key=lambda r: r["combined"]["mean"])
         keys = ("name", "family", "n_agents", *_COMPONENTS, "random_return", "random_success")
         tasks = [{k: r[k] for k in keys} for r in records]
@@ -129,6 +134,7 @@ class Score:
                         "suite": suite.name,
                         "episodes": self.episodes,
                         "seed": self.seed,
+                        "backend": used,
                         "tasks": tasks,
                     }
                 )
@@ -144,7 +150,10 @@ class Score:
             + [f"{t['random_return']:.2f}", f"{t['random_success']:.2f}"]
             for t in tasks
         ]
-        print(f"suite {suite.name}: {self.episodes} random episodes per task, seed {self.seed}")
+        print(
+            f"suite {suite.name}: {self.episodes} random episodes per task, seed {self.seed}, "
+            f"backend {used}"
+        )
         _print_table(["task", "family", "N", "H", "I", "O", "C", "return", "success"], rows)
         return 0
 
@@ -222,6 +231,9 @@ class Validate:
     """Permutations per p-value."""
     bootstrap: int = 2000
     """Bootstrap resamples per confidence interval."""
+    backend: Literal["jax", "pettingzoo"] = "jax"
+    """Rollouts: jax = spread tasks rolled out and scored in one compiled JAX program;
+    pettingzoo = the real PettingZoo envs. MultiWalker always runs on PettingZoo."""
 
     def run(self) -> int:
         from jaxcl.validation.runner import validate_suite
@@ -232,11 +244,15 @@ class Validate:
             self.seed,
             self.out,
             difficulty=self.difficulty,
+            backend=self.backend,
             n_permutations=self.permutations,
             n_boot=self.bootstrap,
         )
         for family, res in results.items():
-            print(f"{res['suite']} ({family}), {res['episodes']} episodes, seed {res['seed']}")
+            print(
+                f"{res['suite']} ({family}), {res['episodes']} episodes, seed {res['seed']}, "
+                f"backend {res['backend']}"
+            )
             rows = [
                 [
                     r["metric"],
