@@ -1,4 +1,4 @@
-"""`jaxcl score TRAJ.npz`: output formats and one-line errors with non-zero exits."""
+"""`jaxcl score TRAJ.npz`: output formats and one-line errors with non-zero exits; `--backend`."""
 
 import csv
 import json
@@ -105,3 +105,59 @@ def test_errors_are_one_line_and_non_zero(tmp_path, make, expect):
     assert expect in res.stderr
     assert "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+TINY_SUITE = """
+name = "tiny-backend"
+family = "spread"
+[defaults]
+max_cycles = 5
+[[tasks]]
+name = "two"
+n_agents = 2
+n_landmarks = 2
+[[tasks]]
+name = "three-one"
+n_agents = 3
+n_landmarks = 1
+[[tasks]]
+name = "one-two"
+n_agents = 1
+n_landmarks = 2
+[[tasks]]
+name = "four-four"
+n_agents = 4
+n_landmarks = 4
+local_ratio = 0.0
+"""
+
+
+@pytest.mark.parametrize("backend", [None, "jax", "pettingzoo"])
+def test_score_suite_backend_flag(tmp_path, capsys, backend):
+    suite = _write(tmp_path / "tiny.toml", TINY_SUITE)
+    args = ["score", "--suite", str(suite), "--episodes", "2", "--json"]
+    assert main(args + ([] if backend is None else ["--backend", backend])) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["backend"] == (backend or "jax")  # jax is the default
+    assert sorted(t["name"] for t in out["tasks"]) == ["four-four", "one-two", "three-one", "two"]
+    # Goal overlap does not depend on the rollout: (3 - 1) / 1 * (1 - 0.5) = 1.
+    three = next(t for t in out["tasks"] if t["name"] == "three-one")
+    assert three["goal_overlap"]["mean"] == pytest.approx(1.0)
+
+
+def test_validate_backend_is_recorded(tmp_path, capsys):
+    suite = _write(tmp_path / "tiny.toml", TINY_SUITE)
+    out = tmp_path / "val"
+    args = ["validate", "--suite", str(suite), "--episodes", "2", "--out", str(out)]
+    args += ["--permutations", "50", "--bootstrap", "20", "--backend", "pettingzoo"]
+    assert main(args) == 0
+    assert "backend pettingzoo" in capsys.readouterr().out
+    res = json.loads((out / "validation.json").read_text())
+    assert res["backend"] == "pettingzoo"
+    assert {r["backend"] for r in res["tasks"]} == {"pettingzoo"}
+
+
+def test_unknown_backend_is_refused(tmp_path):
+    res = _run(["score", "--suite", "spread-validation", "--backend", "gpu"])
+    assert res.returncode == 2
+    assert "--backend" in res.stderr and "Traceback" not in res.stderr
