@@ -6,6 +6,11 @@
   ``alive()`` ``[N]`` bool, ``success`` and ``package_displacement``.
 * :func:`rollout` — ``K`` episodes of a policy (uniform random by default) → :class:`Trajectories`.
 * :func:`score_task` — the metric on a task's trajectories with its ``n_goals``/``local_ratio``.
+
+Pure-JAX Simple Spread lives beside them (imported on demand, not from here):
+:mod:`jaxcl.envs.jax_spread` (the env, tasks as data) and :mod:`jaxcl.envs.jax_rollout` (random
+rollouts and scoring of a whole pool of spread tasks in one compiled program, returning the same
+:class:`Trajectories`).
 """
 
 from jaxcl.envs.base import TaskEnv
