@@ -1,7 +1,9 @@
 """The training loop: PettingZoo env ↔ replay buffer ↔ one jitted MADDPG update (DESIGN.md §5–§6).
 
 CleanRL style: the environment loop runs on the host, only action selection and the update are
-jitted. The loop is built around the curriculum scheduler: every training episode asks a
+jitted. This is the ``pettingzoo`` backend (:attr:`TrainConfig.backend`); with the default
+``jax`` backend, spread pools are trained by the fully jitted program of :mod:`jaxcl.jax_train`
+instead (same config, same outputs), and :func:`train` dispatches there. The loop is built around the curriculum scheduler: every training episode asks a
 :class:`~jaxcl.curriculum.CurriculumScheduler` for its task, records the episode's success back and
 logs the advance events. ``jaxcl train --task X`` is the one-task pool with strategy ``"target"``;
 ``jaxcl curriculum`` (next issue) passes a pool and a strategy to the same :func:`train`.
@@ -109,6 +111,9 @@ from jaxcl.tasks import MultiWalkerTask, SpreadTask, Task, get_task, load_suite
 #: Version of the checkpoint ``meta`` layout.
 CHECKPOINT_VERSION = 1
 
+#: Training backends (:attr:`TrainConfig.backend`).
+BACKENDS = ("jax", "pettingzoo")
+
 #: ``SeedSequence`` stream ids under the run seed.
 _TRAIN_STREAM, _EVAL_STREAM, _SAMPLER_STREAM = 0, 1, 2
 
@@ -187,6 +192,10 @@ class TrainConfig:
     """wandb project."""
     progress: bool | None = None
     """tqdm progress bar; None = only when stdout is a terminal."""
+    backend: str = "jax"
+    """``jax``: spread pools train in the fully jitted program of :mod:`jaxcl.jax_train` (the
+    pool's tasks must share ``max_cycles``); MultiWalker has no JAX env and always runs the host
+    loop. ``pettingzoo``: the host loop of this module on the real PettingZoo envs."""
 
     def __post_init__(self) -> None:
         tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
@@ -204,6 +213,8 @@ class TrainConfig:
 
         if not tasks:
             raise ValueError("tasks: give at least one task")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {self.backend!r}")
         if len(set(tasks)) != len(tasks):
             raise ValueError(f"tasks: duplicate task names in {list(tasks)}")
         if self.episodes is None and self.env_steps is None:
@@ -979,13 +990,26 @@ def train(config: TrainConfig, resume: bool = False) -> dict[str, Any]:
         "scheduler" (telemetry), "wall_s" (over all segments), "segment_wall_s" (this process),
         "timers_s" ({env, act, buffer, update, eval, checkpoint} seconds this segment),
         "update_fraction" (update time / segment wall time), "loop_overhead_fraction",
-        "wandb" (status)}``.
+        "wandb" (status)}``. On the JAX path (:func:`uses_jax`) the summary comes from
+        :func:`jaxcl.jax_train.train_group` (same keys, ``timers_s`` = {compile, run, log,
+        checkpoint}, plus ``backend``).
 
     Raises:
         ValueError: bad input (see :class:`Trainer`).
         TrainingDiverged: a non-finite loss or gradient.
     """
+    if uses_jax(config):
+        from jaxcl.jax_train import train_group
+
+        return train_group([config], resume=resume)[0]
     return Trainer(config, resume=resume).run()
+
+
+def uses_jax(config: TrainConfig) -> bool:
+    """Whether ``config`` runs on the jitted JAX path: backend ``jax`` and a spread pool."""
+    if config.backend != "jax":
+        return False
+    return config.resolve().family == "spread"
 
 
 # ------------------------------------------------------------------------------------- helpers

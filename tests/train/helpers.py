@@ -22,6 +22,7 @@ def tiny_config(out, tasks=("tiny-n2-m2",), **kw) -> TrainConfig:
         out=Path(out),
         maddpg=TINY_MADDPG,
         progress=False,
+        backend="pettingzoo",  # these tests exercise the host loop; tests/train/test_jax_train.py the JAX one
     )
     base.update(kw)
     return TrainConfig(**base)

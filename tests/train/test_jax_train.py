@@ -1,0 +1,298 @@
+"""The fully jitted JAX training path: scheduler parity, host-format outputs, same update schedule,
+bit-exact resume, seeds-as-vmap == separate runs, sharding == one device, NaN stop, bad input."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcl.jax_train as jt
+from jaxcl.checkpoint import CheckpointStore
+from jaxcl.curriculum import CurriculumScheduler, SchedulerConfig
+from jaxcl.curriculum import jax_scheduler as js
+from jaxcl.runlog import read_jsonl
+from jaxcl.train import TrainingDiverged, train, uses_jax
+
+from .helpers import tiny_config
+
+POOL = ("tiny-n1-m1", "tiny-n2-m2")
+# A scheduler that really advances on the tiny pool: a 2-episode window, timeout after 4.
+SCHED = SchedulerConfig(threshold=0.6, window=2, timeout=4, seed=0)
+
+
+def jax_config(out, **kw):
+    base = dict(
+        tasks=POOL,
+        strategy="complexity",
+        complexity=(0.1, 0.2),
+        scheduler=SCHED,
+        episodes=12,
+        eval_pool=True,
+        checkpoint_every=6,
+        eval_every=3,
+        backend="jax",
+    )
+    base.update(kw)
+    return tiny_config(out, **base)
+
+
+def _strip(records):
+    return [
+        {k: v for k, v in r.items() if k != "wall_s"}
+        for r in records
+        if r["type"] in ("episode", "update", "eval", "advance")
+    ]
+
+
+def _assert_records_close(a, b):
+    """Same records; floats (and float lists) equal up to float32 reassociation noise (a batched
+    matmul may sum in another order than an unbatched one)."""
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            x, y = ra[k], rb[k]
+            if isinstance(x, float) or (isinstance(x, list) and x and isinstance(x[0], float)):
+                assert x == pytest.approx(y, rel=1e-4, abs=1e-4), (ra["type"], k)
+            else:
+                assert x == y, (ra["type"], k)
+
+
+@pytest.mark.parametrize("strategy", ["complexity", "reverse", "target", "parameter"])
+def test_scheduler_rule_matches_the_host_scheduler(strategy):
+    pool = [("a", 1, 0.3), ("b", 2, 0.1), ("c", 2, 0.2), ("d", 3, 0.5)]
+    cfg = SchedulerConfig(threshold=0.6, window=3, timeout=5, seed=0)
+    rng = np.random.default_rng(1)
+    for trial in range(5):
+        host = CurriculumScheduler.from_pool(pool, strategy, config=cfg)
+        state = js.init(len(host.order), cfg, False, jax.random.key(0))
+        record = jax.jit(lambda s, x: js.record(s, x, cfg, False))
+        p = [0.2, 0.8, 0.95][trial % 3]
+        for episode in range(40):
+            success = bool(rng.random() < p)
+            assert host.order[int(state.index)] == host.current_task()
+            events = host.record(host.current_task(), success)
+            state, step = record(state, jnp.bool_(success))
+            if events:
+                (ev,) = events
+                assert js.REASONS[int(step.reason)] == ev.reason
+                assert host.order[int(step.from_index)] == ev.from_task
+                assert host.order[int(step.to_index)] == ev.to_task
+                assert int(step.task_episodes) == ev.task_episodes
+                assert float(step.success_rate) == pytest.approx(ev.success_rate)
+            else:
+                assert int(step.reason) == js.REASON_NONE
+        assert js.telemetry(state, host.order, strategy) == host.telemetry()
+
+
+def test_random_strategy_samples_the_pool_and_never_advances():
+    cfg = SchedulerConfig(window=2, timeout=2)
+    state = js.init(4, cfg, True, jax.random.key(3))
+    seen = []
+    for _ in range(200):
+        seen.append(int(state.index))
+        state, step = js.record(state, jnp.bool_(True), cfg, True)
+        assert int(step.reason) == js.REASON_NONE
+    counts = np.bincount(seen, minlength=4)
+    assert counts.min() > 25  # uniform over 4 tasks: ≈ 50 each
+    assert int(state.total) == 200 and int(state.episodes.sum()) == 200
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """The same tiny curriculum on both backends, and on JAX with seeds 0 and 1 in one program."""
+    root = tmp_path_factory.mktemp("jt")
+    host = train(jax_config(root / "host", backend="pettingzoo"))
+    single = train(jax_config(root / "jax"))
+    group = jt.train_group(
+        jt.same_seed_group(jax_config(root / "g"), [0, 1], root / "g"), root / "g"
+    )
+    return root, host, single, group
+
+
+def test_outputs_and_update_schedule_match_the_host_loop(runs):
+    root, host, single, _ = runs
+    assert single["backend"] == "jax" and "backend" not in host
+    assert set(host) - {"backend"} <= set(single)
+    assert (single["episodes"], single["env_steps"]) == (host["episodes"], host["env_steps"])
+    # The same update schedule: learning_starts 16, one update per env step from then on.
+    assert single["updates"] == host["updates"] == 120 - 16 + 1
+    h = read_jsonl(root / "host" / "metrics.jsonl")
+    j = read_jsonl(root / "jax" / "metrics.jsonl")
+    for kind in ("episode", "update", "eval"):
+        hk = [r for r in h if r["type"] == kind]
+        jk = [r for r in j if r["type"] == kind]
+        assert len(hk) == len(jk), kind
+        assert [set(r) for r in hk] == [set(r) for r in jk], kind
+    for a, b in zip(
+        [r for r in h if r["type"] in ("episode", "update")],
+        [r for r in j if r["type"] in ("episode", "update")],
+        strict=True,
+    ):
+        for key in ("episode", "env_steps", "updates", "n", "update_step", "length", "noise_std"):
+            if key in a:
+                assert a[key] == pytest.approx(b[key]), key
+    evals = [r for r in j if r["type"] == "eval"]
+    assert [r["episodes_done"] for r in evals] == [3, 3, 6, 6, 9, 9, 12, 12]
+    assert [r["task"] for r in evals][:2] == ["tiny-n2-m2", "tiny-n1-m1"]  # target first
+    assert all(np.isfinite(r["return_mean"]) for r in evals)
+    assert single["final_eval"] == [r for r in evals if r["target"]][-1]
+    assert single["scheduler"]["total_episodes"] == 12
+    assert CheckpointStore(root / "jax" / "checkpoints").steps() == [6, 12]
+
+
+def test_advances_are_logged_like_the_host(runs):
+    root, _, single, _ = runs
+    j = read_jsonl(root / "jax" / "metrics.jsonl")
+    adv = [r for r in j if r["type"] == "advance"]
+    # Timeout 4 on the first task at the latest; the window of 2 can advance it at episode 1.
+    assert len(adv) == 1 and adv[0]["from_task"] == "tiny-n1-m1"
+    assert adv[0]["to_task"] == "tiny-n2-m2" and adv[0]["reason"] in ("threshold", "timeout")
+    first = adv[0]["episode"]
+    tasks = [r["task"] for r in j if r["type"] == "episode"]
+    assert tasks == ["tiny-n1-m1"] * (first + 1) + ["tiny-n2-m2"] * (11 - first)
+
+
+def test_seeds_in_one_program_equal_separate_runs(runs):
+    root, _, single, group = runs
+    assert [g["seeds_in_program"] for g in group] == [2, 2]
+    a = _strip(read_jsonl(root / "jax" / "metrics.jsonl"))
+    b = _strip(read_jsonl(root / "g" / "seed0" / "metrics.jsonl"))
+    _assert_records_close(a, b)
+    c = _strip(read_jsonl(root / "g" / "seed1" / "metrics.jsonl"))
+    assert [r.get("return_mean") for r in c] != [r.get("return_mean") for r in b]
+
+
+def test_resume_is_bit_exact(tmp_path, runs):
+    root, _, _, _ = runs
+    out = tmp_path / "run"
+    first = train(jax_config(out, episodes=6))
+    assert first["checkpoint_step"] == 6
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(jax_config(out, episodes=12))
+    res = train(jax_config(out, episodes=12), resume=True)
+    assert res["resumed_from"] == 6 and res["episodes"] == 12
+    assert _strip(read_jsonl(out / "metrics.jsonl")) == _strip(
+        read_jsonl(root / "jax" / "metrics.jsonl")
+    )
+    # And the learner itself: the final checkpoints hold identical arrays.
+    a, b = CheckpointStore(root / "jax" / "checkpoints"), CheckpointStore(out / "checkpoints")
+    t = jt.JaxTrainer([jax_config(tmp_path / "tpl")])
+    learner, buffer = t._tree()
+    ra, rb = a.restore(12, learner, buffer), b.restore(12, learner, buffer)
+    for x, y in zip(jax.tree.leaves(ra.learner), jax.tree.leaves(rb.learner), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for k in ra.buffer:
+        np.testing.assert_array_equal(ra.buffer[k], rb.buffer[k])
+    for s in (a, b, t.store):
+        s.close()
+    for log in t.logs:
+        log.close()
+
+
+def test_resume_refuses_another_config(tmp_path):
+    out = tmp_path / "run"
+    train(jax_config(out, episodes=6))
+    with pytest.raises(ValueError, match="different config"):
+        train(jax_config(out, episodes=12, seed=3), resume=True)
+
+
+def test_nonfinite_update_stops_before_saving(tmp_path, monkeypatch):
+    real = jt.make_update
+
+    def poisoned(config, networks=None, **kw):
+        update = real(config, networks, **kw)
+
+        def update_with_nan(state, batch, key):
+            state, m = update(state, batch, key)
+            bad = state.step == 31  # update index 30 (0-based): episode 4 (16 + 10·1.5)
+            return state, m._replace(nonfinite=m.nonfinite | bad)
+
+        return update_with_nan
+
+    monkeypatch.setattr(jt, "make_update", poisoned)
+    monkeypatch.setattr(jt, "_PROGRAMS", {})
+    out = tmp_path / "run"
+    cfg = jax_config(out, episodes=10, checkpoint_every=2, eval_every=0)
+    with pytest.raises(TrainingDiverged, match="update step 30 .seed 0, episode 4") as err:
+        train(cfg)
+    assert "last good checkpoint is kept (step 4)" in str(err.value)
+    store = CheckpointStore(out / "checkpoints")
+    assert store.steps() == [2, 4]
+    store.close()
+    stop = [r for r in read_jsonl(out / "metrics.jsonl") if r["type"] == "stop"]
+    assert stop and stop[0]["update"] == 30
+
+
+def test_backend_selection_and_bad_groups(tmp_path):
+    assert uses_jax(jax_config(tmp_path / "a"))
+    assert not uses_jax(jax_config(tmp_path / "b", backend="pettingzoo"))
+    assert not uses_jax(tiny_config(tmp_path / "c", tasks=("tiny-mw2",), backend="jax"))
+    with pytest.raises(ValueError, match="backend: expected one of"):
+        jax_config(tmp_path / "d", backend="torch")
+    a, b = jax_config(tmp_path / "e"), jax_config(tmp_path / "f", eval_episodes=3)
+    with pytest.raises(ValueError, match="share every field but seed"):
+        jt.resolve_group([a, b])
+    with pytest.raises(ValueError, match="spread pools only"):
+        jt.resolve_group([tiny_config(tmp_path / "g", tasks=("tiny-mw2",), backend="jax")])
+
+
+def test_mixed_episode_lengths_are_refused(tmp_path):
+    suite = tmp_path / "mixed.toml"
+    suite.write_text(
+        textwrap.dedent(
+            """
+            name = "mixed"
+            family = "spread"
+            [[tasks]]
+            name = "short"
+            max_cycles = 10
+            [[tasks]]
+            name = "long"
+            max_cycles = 25
+            """
+        )
+    )
+    cfg = tiny_config(tmp_path / "r", tasks=("short", "long"), suite=str(suite), backend="jax")
+    with pytest.raises(ValueError, match="max_cycles: the JAX path needs one episode length"):
+        train(cfg)
+
+
+SHARD_SCRIPT = """
+import json, sys
+from pathlib import Path
+import jax
+sys.path.insert(0, {root!r})
+from tests.train.test_jax_train import jax_config
+import jaxcl.jax_train as jt
+assert jax.device_count() == 2, jax.devices()
+out = Path({out!r})
+t = jt.JaxTrainer(jt.same_seed_group(jax_config(out / "seed0"), [0, 1], out), group_dir=out)
+summ = t.run()
+sharding = jax.tree.leaves(t.seeds.learner.actor_params)[0].sharding
+print(json.dumps(dict(devices=[s["devices"] for s in summ], spec=str(sharding.spec))))
+"""
+
+
+def test_sharded_seeds_equal_one_device(tmp_path, runs):
+    """The fixture's 2-seed group, rerun with the seed axis sharded over 2 (forced host) devices."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    script = SHARD_SCRIPT.format(root=root, out=str(tmp_path))
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env.pop("JAX_PLATFORMS", None)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["devices"] == [2, 2] and "seeds" in res["spec"]
+    for seed in ("seed0", "seed1"):
+        a = _strip(read_jsonl(runs[0] / "g" / seed / "metrics.jsonl"))
+        b = _strip(read_jsonl(tmp_path / seed / "metrics.jsonl"))
+        _assert_records_close(a, b)
