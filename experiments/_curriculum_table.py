@@ -34,7 +34,13 @@ def main(name, pool, strategies, defaults, doc):
     ap.add_argument("--eval-episodes", type=int, default=defaults["eval_episodes"])
     ap.add_argument("--timeout", type=int, default=defaults["timeout"])
     ap.add_argument("--window", type=int, default=defaults["window"])
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2, help="host backend: seeds in parallel processes")
+    ap.add_argument(
+        "--backend",
+        choices=("jax", "pettingzoo"),
+        default="jax",
+        help="jax: spread seeds in one jitted program (MultiWalker always PettingZoo)",
+    )
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / name)
     args = ap.parse_args()
     settings = dict(
@@ -50,7 +56,9 @@ def main(name, pool, strategies, defaults, doc):
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
-    summaries = run_strategies(pool, chosen, args.out, scheduler=sched, jobs=args.jobs, **settings)
+    summaries = run_strategies(
+        pool, chosen, args.out, scheduler=sched, jobs=args.jobs, backend=args.backend, **settings
+    )
     (args.out / "table.md").write_text(comparison_markdown(summaries))
     dirs = {s: args.out / s for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")
@@ -61,6 +69,7 @@ def main(name, pool, strategies, defaults, doc):
         pool=pool,
         strategies=chosen,
         smoke=args.smoke,
+        backend=sorted({s["backend"] for s in summaries}),
         scheduler={"window": sched.window, "timeout": sched.timeout, "threshold": sched.threshold},
         seeds=list(settings["seeds"]),
         budget_steps=settings["budget_steps"],

@@ -283,11 +283,14 @@ class Reproduce:
     """Output directory."""
     seed: int = 0
     """Seed of every rollout and statistic."""
+    backend: Literal["jax", "pettingzoo"] = "jax"
+    """jax: spread scoring and MADDPG training run on the JAX Simple Spread (MultiWalker always on
+    PettingZoo); pettingzoo: everything on the real PettingZoo envs."""
 
     def run(self) -> int:
         from jaxcl.reproduce import FULL, QUICK, reproduce
 
-        reproduce(self.out, FULL if self.full else QUICK, self.seed)
+        reproduce(self.out, FULL if self.full else QUICK, self.seed, self.backend)
         return 0
 
 
@@ -339,6 +342,9 @@ class Train:
     """Actor Adam learning rate (default 1e-3)."""
     critic_lr: float | None = None
     """Critic Adam learning rate (default 1e-3)."""
+    backend: Literal["jax", "pettingzoo"] = "jax"
+    """jax: a spread task trains in one jitted program on the JAX Simple Spread; pettingzoo: the
+    host loop on the real mpe2 env. MultiWalker always uses the host loop."""
 
     def config(self):
         from jaxcl.train import TrainConfig
@@ -369,6 +375,7 @@ class Train:
             n_max=self.n_max,
             l_max=self.l_max,
             maddpg=over,
+            backend=self.backend,
         )
 
     def run(self) -> int:
@@ -443,6 +450,10 @@ class Curriculum:
     """Seeds trained in parallel processes."""
     resume: bool = False
     """Resume each seed's run from its newest checkpoint (the budget may grow)."""
+    backend: Literal["jax", "pettingzoo"] = "jax"
+    """jax: a spread pool's seeds train together in one jitted program (vmap over seeds; --jobs
+    unused); pettingzoo: one host-loop run per seed on the real envs. MultiWalker always uses
+    PettingZoo."""
 
     def run(self) -> int:
         from jaxcl.compare import ComparisonConfig, run_comparison
@@ -470,6 +481,7 @@ class Curriculum:
                 checkpoint_every=self.checkpoint_every,
                 jobs=self.jobs,
                 resume=self.resume,
+                backend=self.backend,
             )
         )
         agg = summary["aggregate"]
@@ -480,6 +492,7 @@ class Curriculum:
             lo, hi = d["ci95"]
             return f"{d['mean']:.3f}" + ("" if lo is None else f" [{lo:.3f}, {hi:.3f}]")
 
+        print(f"backend {summary['backend']}")
         print(f"{summary['pool']} / {summary['strategy']}: order {' -> '.join(summary['order'])}")
         rows = [
             ["final target return", ci(agg["final_return"])],

@@ -35,7 +35,7 @@ from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_
 from jaxcl.curriculum import completion_rate as _completion_rate
 from jaxcl.runlog import read_jsonl
 from jaxcl.tasks import load_suite
-from jaxcl.train import TrainConfig, train
+from jaxcl.train import TrainConfig, train, uses_jax
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
 
 #: Two-sided 95 % Student-t critical values t_{0.975, df} for df = 1..30 (beyond: 1.96).
@@ -78,9 +78,16 @@ class ComparisonConfig:
     """Seeds trained in parallel processes."""
     resume: bool = False
     """Resume each seed's run from its newest checkpoint."""
+    backend: str = "jax"
+    """``jax``: a spread pool's seeds train together in one jitted program
+    (:func:`jaxcl.jax_train.train_group`, checkpoints in ``out/checkpoints``; ``jobs`` is then
+    unused) and the pool is scored on the JAX env; ``pettingzoo``: one host-loop run per seed on
+    the real PettingZoo envs. MultiWalker pools always use the PettingZoo path."""
 
     def __post_init__(self) -> None:
         check_strategy(self.strategy)
+        if self.backend not in ("jax", "pettingzoo"):
+            raise ValueError(f"backend: expected 'jax' or 'pettingzoo', got {self.backend!r}")
         object.__setattr__(self, "out", Path(self.out))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
@@ -93,10 +100,10 @@ class ComparisonConfig:
         object.__setattr__(self, "maddpg", tuple(sorted(over)))
 
 
-def pool_scores(pool: str, episodes: int, seed: int) -> list[dict]:
+def pool_scores(pool: str, episodes: int, seed: int, backend: str = "jax") -> list[dict]:
     """Random-policy complexity scores of a pool's tasks (records of :func:`score_tasks`)."""
     suite = load_suite(pool)
-    return score_tasks(suite.tasks, episodes, seed, progress=False)
+    return score_tasks(suite.tasks, episodes, seed, progress=False, backend=backend)
 
 
 def _train_one(config: TrainConfig, resume: bool) -> dict:
@@ -109,7 +116,7 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
     ensure_writable_dir(cfg.out)
     suite = load_suite(cfg.pool)
     t0 = time.perf_counter()
-    scores = pool_scores(cfg.pool, cfg.score_episodes, cfg.score_seed)
+    scores = pool_scores(cfg.pool, cfg.score_episodes, cfg.score_seed, cfg.backend)
     complexity = tuple(r["combined"]["mean"] for r in scores)
     (cfg.out / "pool_scores.json").write_text(
         json.dumps(
@@ -143,10 +150,16 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
             out=cfg.out / f"seed{seed}",
             maddpg=cfg.maddpg,
             progress=None if cfg.jobs == 1 else False,
+            backend=cfg.backend,
         )
         for seed in cfg.seeds
     ]
-    if cfg.jobs == 1:
+    on_jax = uses_jax(configs[0])
+    if on_jax:
+        from jaxcl.jax_train import train_group
+
+        results = train_group(configs, group_dir=cfg.out, resume=cfg.resume)
+    elif cfg.jobs == 1:
         results = [_train_one(c, cfg.resume) for c in configs]
     else:
         with ProcessPoolExecutor(cfg.jobs, mp_context=get_context("spawn")) as ex:
@@ -164,6 +177,7 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
     summary = {
         "pool": suite.name,
         "strategy": cfg.strategy,
+        "backend": "jax" if on_jax else "pettingzoo",
         "order": list(order),
         "target": names[-1],
         "budget_steps": cfg.budget_steps,

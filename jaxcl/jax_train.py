@@ -489,6 +489,11 @@ def make_chunk(prog: Program):
 _PROGRAMS: dict[str, list] = {}
 
 
+def clear_program_cache() -> None:
+    """Forgets every built and compiled program (the next run compiles afresh)."""
+    _PROGRAMS.clear()
+
+
 def _program_key(prog: Program, sharding) -> str:
     """Everything the compiled program depends on: the group's shared config (seed fields
     dropped), the seed count, the chunk length and whether the seed axis is sharded."""

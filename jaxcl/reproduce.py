@@ -89,13 +89,17 @@ class _Stages:
         self.done += self.weights[self.current]
 
 
-def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -> Path:
+def reproduce(
+    out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0, backend: str = "jax"
+) -> Path:
     """Runs every available stage and writes ``out_dir/report.md``.
 
     Args:
         out_dir: output directory (created; must be writable).
         size: :data:`QUICK` (≈ 5 minutes on 2 CPU cores) or :data:`FULL` (hours).
         seed: seed of every rollout and statistic.
+        backend: ``jax`` (spread scoring and training on the JAX env; MultiWalker always on
+            PettingZoo) or ``pettingzoo`` (everything on the PettingZoo envs).
 
     Returns:
         The path of ``report.md``.
@@ -119,7 +123,9 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
     stages.start("score curriculum pools")
     for name in POOLS:
         suite = load_suite(name)
-        records = score_tasks(suite.tasks, size.pool_episodes, seed, progress=progress)
+        records = score_tasks(
+            suite.tasks, size.pool_episodes, seed, progress=progress, backend=backend
+        )
         (out / "pools").mkdir(parents=True, exist_ok=True)
         (out / "pools" / f"{name}.json").write_text(
             json.dumps(
@@ -142,6 +148,7 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
             progress=progress,
             n_permutations=size.permutations,
             n_boot=size.bootstrap,
+            backend=backend,
         )
         tables[family] = res[family]
         stages.finish()
@@ -159,6 +166,7 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
             eval_episodes=size.curriculum_eval_episodes,
             score_episodes=size.pool_episodes,
             scheduler=SchedulerConfig(timeout=size.curriculum_timeout),
+            backend=backend,
         )
         stages.finish()
 
@@ -179,6 +187,7 @@ def reproduce(out_dir: str | Path, size: ReproduceSize = QUICK, seed: int = 0) -
         command="jaxcl reproduce",
         size=dataclasses.asdict(size),
         seeds=[seed],
+        backend=backend,
         wall_s=wall,
     )
     report = out / "report.md"

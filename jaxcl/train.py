@@ -3,10 +3,12 @@
 CleanRL style: the environment loop runs on the host, only action selection and the update are
 jitted. This is the ``pettingzoo`` backend (:attr:`TrainConfig.backend`); with the default
 ``jax`` backend, spread pools are trained by the fully jitted program of :mod:`jaxcl.jax_train`
-instead (same config, same outputs), and :func:`train` dispatches there. The loop is built around the curriculum scheduler: every training episode asks a
+instead (same config, same outputs), and :func:`train` dispatches there.
+
+The loop is built around the curriculum scheduler: every training episode asks a
 :class:`~jaxcl.curriculum.CurriculumScheduler` for its task, records the episode's success back and
 logs the advance events. ``jaxcl train --task X`` is the one-task pool with strategy ``"target"``;
-``jaxcl curriculum`` (next issue) passes a pool and a strategy to the same :func:`train`.
+``jaxcl curriculum`` passes a pool and a strategy to the same :func:`train`.
 
 **One learner for the whole run.** ``n_max`` (agent slots) and, for spread, ``l_max`` (landmark
 slots) are fixed for a run — by default the largest of the tasks trained on — so every task's

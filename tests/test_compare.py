@@ -138,17 +138,20 @@ def test_bad_comparison_config():
 
 
 @pytest.mark.slow  # ~20 s quiet, ~55 s on a loaded 2-core box (XLA compiles the learner)
-def test_tiny_comparison_end_to_end(tmp_path):
+@pytest.mark.parametrize("backend", ["jax", "pettingzoo"])
+def test_tiny_comparison_end_to_end(tmp_path, backend):
     pool = tmp_path / "pool.toml"
     pool.write_text(POOL)
     out = tmp_path / "cmp"
+    seeds = (0, 1) if backend == "jax" else (0,)  # jax: both seeds in one program
     summary = run_comparison(
         ComparisonConfig(
             pool=str(pool),
             strategy="complexity",
             budget_steps=120,
             out=out,
-            seeds=(0,),
+            seeds=seeds,
+            backend=backend,
             eval_every=5,
             eval_episodes=1,
             score_episodes=2,
@@ -167,7 +170,14 @@ def test_tiny_comparison_end_to_end(tmp_path):
     # Budget of 15 episodes with a 4-episode timeout: the scheduler reached the target.
     assert seed0["sequence_progress"] == 1.0
     assert (out / "seed0" / "metrics.jsonl").exists() and (out / "pool_scores.json").exists()
-    assert summary["aggregate"]["seeds"] == 1
+    assert summary["aggregate"]["seeds"] == len(seeds)
+    assert saved["backend"] == backend
+    scores = json.loads((out / "pool_scores.json").read_text())["tasks"]
+    assert {r["backend"] for r in scores} == {backend}
+    if backend == "jax":
+        assert (out / "checkpoints").is_dir()  # one checkpoint for the whole seed group
+        assert (out / "seed1" / "metrics.jsonl").exists()
+        assert saved["per_seed"][1]["episodes"] == 15
 
 
 def test_curriculum_cli_bad_seeds(tmp_path, capsys):
@@ -176,3 +186,8 @@ def test_curriculum_cli_bad_seeds(tmp_path, capsys):
     assert main(["curriculum", "--seeds", "0,x", "--out", str(tmp_path / "unused")]) != 0
     err = capsys.readouterr().err
     assert "--seeds" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_backend_is_named():
+    with pytest.raises(ValueError, match="backend"):
+        ComparisonConfig(pool="x", strategy="random", budget_steps=10, out="o", backend="gpu")

@@ -48,5 +48,7 @@ def tiny_cli_args(out, *extra):
         "16",
         "--eval-episodes",
         "2",
+        "--backend",
+        "pettingzoo",
         *extra,
     ]
