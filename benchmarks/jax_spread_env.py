@@ -15,6 +15,9 @@ Prints one JSON object per line and appends them to ``--out``:
   Compiled ahead of time (``lower_s`` trace + lower, ``compile_s`` XLA), one warm-up call, then
   ``repeats`` timed calls with ``block_until_ready``; env-steps = B × steps; median, min, max,
   and ``vs_pettingzoo`` = JAX median / PettingZoo median at the same N.
+* ``jax_episodic`` per (N, B): the same, but stepped the way jaxcl's rollouts and trainer step
+  the env: one ``reset`` per 25-step episode, then ``step_env`` (auto-reset's per-step reset draw
+  is about half the cost of an N = 3 step on this CPU).
 * ``pool_compile``: one program for an 8-task spread pool (n_agents 1..6, different n_landmarks,
   local_ratio, max_cycles ≤ 25) padded to ``JaxSpread.for_tasks``: each of ``P`` episode slots
   gathers its task's ``SpreadParams`` from a task index, runs reset + 25 auto-reset steps and
@@ -135,13 +138,46 @@ def make_rollout(env: JaxSpread, batch: int, steps: int):
     return rollout
 
 
-def bench_jax(n: int, batch: int, steps: int, repeats: int) -> dict:
-    """Env-steps/s of ``jit(scan(vmap(step)))`` on ``batch`` envs of the N = M = n task."""
+def make_episodic_rollout(env: JaxSpread, batch: int, steps: int):
+    """Like :func:`make_rollout`, but how jaxcl's rollouts and trainer step the env: one
+    ``reset`` per episode, then ``EPISODE`` steps of ``step_env`` (no per-step reset draw)."""
+    vstep = jax.vmap(env.step_env)
+    vreset = jax.vmap(env.reset)
+    n_episodes = max(1, steps // EPISODE)
+
+    def episode(carry, key):
+        state, _obs, ret = carry
+        k_reset, k_act = jax.random.split(key)
+        obs, state = vreset(jax.random.split(k_reset, batch), state.params)
+
+        def body(c, k):
+            state, obs, ret = c
+            actions = jax.random.uniform(k, (batch, env.n_max, ACT_DIM), jnp.float32)
+            obs, state, reward, _done = vstep(state, actions)
+            return (state, obs, ret + reward.sum(axis=-1)), None
+
+        carry = (state, obs, ret)
+        carry = jax.lax.scan(body, carry, jax.random.split(k_act, EPISODE))[0]
+        return carry, None
+
+    def rollout(key, state, obs):
+        carry = (state, obs, jnp.zeros((batch,), jnp.float32))
+        return jax.lax.scan(episode, carry, jax.random.split(key, n_episodes))[0]
+
+    return rollout
+
+
+def bench_jax(n: int, batch: int, steps: int, repeats: int, episodic: bool = False) -> dict:
+    """Env-steps/s of ``jit(scan(vmap(step)))`` on ``batch`` envs of the N = M = n task
+    (``episodic``: reset once per episode and ``step_env`` within it)."""
     env = JaxSpread(n, n)
     params = env.task_params(SpreadTask("bench", n, n, LOCAL_RATIO, EPISODE))
     params_b = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch, *x.shape)), params)
     obs, state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch), params_b)
-    rollout = jax.jit(make_rollout(env, batch, steps))
+    if episodic:
+        steps = max(1, steps // EPISODE) * EPISODE
+    make = make_episodic_rollout if episodic else make_rollout
+    rollout = jax.jit(make(env, batch, steps))
     key = jax.random.key(1)
     t0 = time.perf_counter()
     lowered = rollout.lower(key, state, obs)
@@ -157,7 +193,7 @@ def bench_jax(n: int, batch: int, steps: int, repeats: int) -> dict:
         rates.append(batch * steps / (time.perf_counter() - t0r))
         ret = out[2]
     return {
-        "impl": "jax",
+        "impl": "jax_episodic" if episodic else "jax",
         "N": n,
         "M": n,
         "B": batch,
@@ -318,11 +354,12 @@ def main() -> None:
         _emit(pz, out)
         pz_rate = pz["env_steps_per_s"]["median"]
         for b, (steps, repeats) in plan.items():
-            row = bench_jax(n, b, steps, repeats)
-            row["pettingzoo_env_steps_per_s"] = pz_rate
-            row["vs_pettingzoo"] = round(row["env_steps_per_s"]["median"] / pz_rate, 2)
-            row["loadavg_1min"] = round(os.getloadavg()[0], 2)
-            _emit(row, out)
+            for episodic in (False, True):
+                row = bench_jax(n, b, steps, repeats, episodic=episodic)
+                row["pettingzoo_env_steps_per_s"] = pz_rate
+                row["vs_pettingzoo"] = round(row["env_steps_per_s"]["median"] / pz_rate, 2)
+                row["loadavg_1min"] = round(os.getloadavg()[0], 2)
+                _emit(row, out)
     row = bench_pool_compile(episodes_per_task, cold=not args.quick)
     row["loadavg_1min"] = round(os.getloadavg()[0], 2)
     _emit(row, out)

@@ -70,6 +70,13 @@ def main() -> None:
     p.add_argument("--eval-every", type=int, default=100)
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument(
+        "--backend",
+        choices=("pettingzoo", "jax"),
+        default="pettingzoo",
+        help="training path (the references always run on mpe2, on the host path's eval seeds; "
+        "the jax path evaluates on its own JAX-key episodes of the same distribution)",
+    )
     args = p.parse_args()
 
     task = get_task(args.task, SUITE)
@@ -86,6 +93,7 @@ def main() -> None:
                 checkpoint_every=0,
                 out=Path(d) / "run",
                 progress=False,
+                backend=args.backend,
             )
             t0 = time.perf_counter()
             summary = train(cfg)
@@ -110,6 +118,7 @@ def main() -> None:
             "wall_s": round(wall, 1),
             "env_steps_per_s": round(summary["env_steps"] / summary["segment_wall_s"], 1),
             "update_fraction": summary["update_fraction"],
+            "backend": summary.get("backend", "pettingzoo"),
             "timers_s": summary["timers_s"],
         }
 
@@ -146,6 +155,7 @@ def main() -> None:
         "eval_every": args.eval_every,
         "eval_episodes": args.eval_episodes,
         "seeds": args.seeds,
+        "backend": args.backend,
         "maddpg": "paper defaults (jaxcl.maddpg.MADDPGConfig), 1 update/env step",
         "references": refs,
         "final_return_mean_over_seeds": round(float(np.mean(final)), 3),

@@ -13,7 +13,7 @@ path runs *everything* of a spread run on device, inside one compiled program pe
   and evaluation schedules are real ``lax.cond`` branches instead of ``select``-s that would run
   every branch (what ``jit(vmap(train))`` of a single-seed program turns a batched predicate into);
 * the seed axis is sharded over the available devices (``NamedSharding`` on a 1-D ``"seeds"``
-  mesh) when the seed count divides the device count; nothing changes for the user.
+  mesh) when the seed count is a multiple of the device count; nothing changes for the user.
 
 **Same config, same schedule, same outputs.** It reads the same :class:`~jaxcl.train.TrainConfig`
 and writes, per seed, the same ``config.json`` and ``metrics.jsonl`` records (episode, update,
@@ -23,12 +23,21 @@ eval, advance, resume, stop; see :mod:`jaxcl.train`) and returns the same summar
 identical to the host loop. What differs, by construction:
 
 * random numbers: env spawns, exploration noise, replay sampling and the ``random`` strategy's
-  draws come from typed JAX keys (``key(seed)`` split into init/act/update/env/eval/sched), not
+  draws come from typed JAX keys (``key(seed)`` split into init/act/update/env/eval, and
+  ``key(scheduler.seed)`` for the ``random`` strategy's draws), not
   from NumPy ``SeedSequence``-s, so a run is not bit-identical to the host loop's for the same seed;
 * records are produced per chunk of episodes (the scan), so ``wall_s`` in an episode record is
   interpolated linearly over its chunk;
 * every episode of a pool has the same length: the pool's tasks must share ``max_cycles``
-  (``ValueError`` otherwise) — then env steps, updates and evaluations line up across seeds.
+  (``ValueError`` otherwise) — then env steps, updates and evaluations line up across seeds;
+* a non-finite update is noticed when its chunk ends (the host loop: when its episode ends); the
+  episode that had it is not logged, the seeds that had one get a ``stop`` record, the others'
+  logs simply end there, and no checkpoint is written after it;
+* a SIGTERM/SIGINT is honoured at the end of the running chunk (at most ``checkpoint_every``
+  episodes later), and a run resumed with its budget already spent does not evaluate again.
+
+The strategy (its order, the order's length and the ``random`` flag) is data of the scheduler
+state, not program structure, so every strategy of a comparison shares one compiled program.
 
 **Checkpoints** are taken between chunks (a chunk is ``checkpoint_every`` episodes, or the
 evaluation interval / 50 episodes when checkpoints are off at intermediate points): one orbax step
@@ -79,8 +88,31 @@ from jaxcl.train import (
 
 #: Version of this path's checkpoint ``meta`` layout.
 CHECKPOINT_VERSION = 1
-#: Fields that may differ between the seeds of one program (everything else must be equal).
-_PER_SEED = ("seed", "scheduler", "out", "progress")
+#: Fields that may differ between the seeds of one program (everything else must be equal;
+#: of ``scheduler`` only its ``seed`` may differ).
+_PER_SEED = ("seed", "out", "progress")
+#: Fields the compiled program does not depend on: budgets and logging, and the strategy, whose
+#: order and ``random`` flag are data of the scheduler state (one program for every strategy).
+_NOT_IN_PROGRAM = (
+    "episodes",
+    "env_steps",
+    "out",
+    "wandb",
+    "wandb_project",
+    "max_to_keep",
+    "progress",
+    "strategy",
+    "complexity",
+)
+
+
+def _shared_json(config: TrainConfig) -> dict:
+    """``config.to_json()`` without the per-seed fields (and without the scheduler's seed)."""
+    d = {k: v for k, v in config.to_json().items() if k not in _PER_SEED}
+    d["scheduler"] = {k: v for k, v in d["scheduler"].items() if k != "seed"}
+    return d
+
+
 _UPDATE_FIELDS = (
     "critic_loss",
     "actor_loss",
@@ -173,10 +205,10 @@ def resolve_group(configs: Sequence[TrainConfig]) -> Program:
     configs = tuple(configs)
     if not configs:
         raise ValueError("configs: give at least one run")
-    base = configs[0].to_json()
+    base = _shared_json(configs[0])
     for c in configs[1:]:
-        mine = c.to_json()
-        diff = [k for k in base if k not in _PER_SEED and base[k] != mine[k]]
+        mine = _shared_json(c)
+        diff = [k for k in base if base[k] != mine[k]]
         if diff:
             raise ValueError(f"runs in one JAX program must share every field but seed; {diff}")
     seeds = [c.seed for c in configs]
@@ -246,45 +278,55 @@ def _empty_buffer(mcfg: MADDPGConfig) -> DeviceBuffer:
 
 
 def make_init(prog: Program):
-    """``init(seeds [S] int) -> (SeedCarry [S], Counters)``, jitted."""
+    """``init(run_keys [S], sched_keys [S], order [K], n_order [], random []) -> (SeedCarry [S],
+    Counters)``, jitted. ``run_keys`` from ``key(config.seed)``, ``sched_keys`` from
+    ``key(config.scheduler.seed)``; the strategy (order, its length, the random flag) is data."""
     mcfg = prog.mcfg
     cfg = prog.configs[0]
-    random = cfg.strategy == "random"
-    n_order = len(prog.order)
+    rows = len(prog.tasks)
 
-    def one(seed):
-        key = jax.random.key(seed)
-        init_k, act_k, upd_k, env_k, eval_k, sched_k = jax.random.split(key, 6)
+    def one(key, sched_key, order, n_order, random):
+        init_k, act_k, upd_k, env_k, eval_k = jax.random.split(key, 5)
         return SeedCarry(
             learner=init_state(mcfg, init_k),
             buffer=_empty_buffer(mcfg),
-            sched=js.init(n_order, cfg.scheduler, random, sched_k),
+            sched=js.init(rows, cfg.scheduler, random, sched_key, n_order, order),
             act_key=act_k,
             update_key=upd_k,
             env_key=env_k,
             eval_key=eval_k,
         )
 
-    def init(seeds):
+    def init(keys, sched_keys, order, n_order, random):
         z = jnp.zeros((), jnp.int32)
-        return jax.vmap(one)(seeds), Counters(z, z, z, z, z)
+        seeds = jax.vmap(one, in_axes=(0, 0, None, None, None))(
+            keys, sched_keys, order, n_order, random
+        )
+        return seeds, Counters(z, z, z, z, z)
 
     return jax.jit(init)
 
 
+def strategy_data(prog: Program) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(order [K] pool indices, zero-padded; n_order []; random [])`` of the group's strategy."""
+    order = np.zeros(len(prog.tasks), np.int32)
+    order[: len(prog.order_pool_idx)] = prog.order_pool_idx
+    random = prog.configs[0].strategy == "random"
+    return jnp.asarray(order), jnp.int32(len(prog.order)), jnp.bool_(random)
+
+
 def make_chunk(prog: Program):
-    """``chunk(seeds: SeedCarry [S], ctr: Counters, total []) -> (seeds, ctr, EpisodeLog [E])``,
+    """``chunk(seeds: SeedCarry [S], ctr, total [], stop_at []) -> (seeds, ctr, EpisodeLog [E])``,
     jitted.
 
-    Runs ``prog.chunk`` episodes; episodes from ``total`` (the budget, traced, so a resume with a
-    larger budget reuses the program) on are skipped by ``lax.cond``."""
+    Runs up to ``prog.chunk`` episodes; episodes from ``stop_at`` on (the next checkpoint or the
+    budget ``total``; both traced, so a resume with another budget or from an odd step reuses the
+    program and still checkpoints on time) are skipped by ``lax.cond``."""
     env, mcfg, cfg = prog.env, prog.mcfg, prog.configs[0]
     nets = make_networks(mcfg)
     update = make_update(mcfg, nets, jit=False)
-    random = cfg.strategy == "random"
     sched_cfg = cfg.scheduler
     pool = prog.pool
-    order_idx = jnp.asarray(prog.order_pool_idx, jnp.int32)
     eval_idx = jnp.asarray(prog.eval_tasks, jnp.int32)
     steps = prog.steps_per_episode
     eval_every = cfg.eval_every
@@ -355,7 +397,7 @@ def make_chunk(prog: Program):
 
     def run_episode(seeds: SeedCarry, ctr: Counters, total):
         s = jax.tree.leaves(seeds.learner)[0].shape[0]
-        task = order_idx[seeds.sched.index]  # [S] pool index
+        task = jax.vmap(lambda st: st.order[st.index])(seeds.sched)  # [S] pool index
         params = jax.vmap(task_params)(task)
         reset_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(seeds.env_key, ctr.episode)
         obs, state = jax.vmap(env.reset)(reset_keys, params)
@@ -415,8 +457,8 @@ def make_chunk(prog: Program):
             step, carry0, None, length=steps
         )
         success = state.success  # [S]
-        sched, sched_step = jax.vmap(js.record, in_axes=(0, 0, None, None))(
-            seeds.sched, success, sched_cfg, random
+        sched, sched_step = jax.vmap(js.record, in_axes=(0, 0, None))(
+            seeds.sched, success, sched_cfg
         )
         seeds = seeds.replace(sched=sched)
         ctr = ctr.replace(episode=ctr.episode + 1)
@@ -468,11 +510,11 @@ def make_chunk(prog: Program):
         )
         return seeds, ctr, log
 
-    def chunk(seeds: SeedCarry, ctr: Counters, total: jax.Array):
+    def chunk(seeds: SeedCarry, ctr: Counters, total: jax.Array, stop_at: jax.Array):
         def body(c, _):
             seeds, ctr = c
             seeds, ctr, log = jax.lax.cond(
-                ctr.episode < total, run_episode, skip, seeds, ctr, total
+                ctr.episode < stop_at, run_episode, skip, seeds, ctr, total
             )
             return (seeds, ctr), log
 
@@ -497,9 +539,7 @@ def clear_program_cache() -> None:
 def _program_key(prog: Program, sharding) -> str:
     """Everything the compiled program depends on: the group's shared config (seed fields
     dropped), the seed count, the chunk length and whether the seed axis is sharded."""
-    shared = {k: v for k, v in prog.configs[0].to_json().items() if k not in _PER_SEED}
-    for k in ("episodes", "env_steps", "out", "wandb", "wandb_project", "max_to_keep"):
-        shared.pop(k, None)
+    shared = {k: v for k, v in _shared_json(prog.configs[0]).items() if k not in _NOT_IN_PROGRAM}
     shared["_chunk"] = prog.chunk
     shared["_seeds"] = len(prog.configs)
     shared["_sharded"] = sharding is not None
@@ -562,19 +602,18 @@ class JaxTrainer:
             _check_writable(Path(c.out))
         _check_writable(self.group)
         self.store = CheckpointStore(self.group / "checkpoints", self.configs[0].max_to_keep)
-        if not resume and self.store.steps():
-            raise ValueError(
-                f"{self.group} already holds a run with checkpoints {self.store.steps()}; pass "
-                "--resume to continue it, or use another --out (nothing was deleted)"
-            )
+        if not resume:
+            self._refuse_existing_runs()
         self.sharding = seed_sharding(len(self.configs)) if shard else None
         self.timers = dict.fromkeys(("compile", "run", "log", "checkpoint"), 0.0)
-        seeds = jnp.asarray([c.seed for c in self.configs], jnp.int32)
+        # Keys are made on the host: any non-negative Python int seed works (no int32 cast).
+        run_keys = jnp.stack([jax.random.key(c.seed) for c in self.configs])
+        sched_keys = jnp.stack([jax.random.key(c.scheduler.seed) for c in self.configs])
         self._key = _program_key(self.prog, self.sharding)
         if self._key not in _PROGRAMS:
             _PROGRAMS[self._key] = [make_init(self.prog), make_chunk(self.prog), None]
         self._init, self._chunk, _ = _PROGRAMS[self._key]
-        self.seeds, self.ctr = self._init(seeds)
+        self.seeds, self.ctr = self._init(run_keys, sched_keys, *strategy_data(self.prog))
         self.resumed_from: int | None = None
         self._skipped: list = []
         self.wall_s = 0.0
@@ -613,6 +652,35 @@ class JaxTrainer:
         self._stop_signal: int | None = None
 
     # ---------------------------------------------------------------------------- state
+
+    def _refuse_existing_runs(self) -> None:
+        """Nothing a user saved is overwritten: refuse a group folder with checkpoints, and any
+        seed folder holding another config's run or a (host-loop) run's checkpoints."""
+        if self.store.steps():
+            raise ValueError(
+                f"{self.group} already holds a run with checkpoints {self.store.steps()}; pass "
+                "--resume to continue it, or use another --out (nothing was deleted)"
+            )
+        for c in self.configs:
+            out = Path(c.out)
+            ckpt = out / "checkpoints"
+            held = ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
+            if out != self.group and held:
+                raise ValueError(
+                    f"--out {out} already holds a run with checkpoints (in {ckpt}); refusing to "
+                    "overwrite it: use another --out (nothing was deleted)"
+                )
+            saved = None
+            try:
+                saved = json.loads((out / "config.json").read_text())
+            except (OSError, json.JSONDecodeError):
+                saved = None
+            diff = config_differences(saved, c) if isinstance(saved, dict) else []
+            if diff:
+                raise ValueError(
+                    f"--out {out} holds a run with a different config ({'; '.join(diff)}); "
+                    "refusing to overwrite it: use another --out"
+                )
 
     def _place(self) -> None:
         if self.sharding is not None:
@@ -712,10 +780,22 @@ class JaxTrainer:
         active = np.flatnonzero(logs.active)
         e_first = int(self.ctr.episode) - len(active)
         steps = self.prog.steps_per_episode
-        bad = None
+        mcfg = self.prog.mcfg
+        bad = []
         for j, e in enumerate(active):
             episode = e_first + j
             wall = self.wall_s + t_start + (t_end - t_start) * (j + 1) / max(len(active), 1)
+            # As the host loop: an episode with a non-finite update is not logged; the seeds
+            # that had one get a ``stop`` record and the run stops (no checkpoint after it).
+            n_upd = int(logs.n_updates[e])
+            bad = [
+                (s, episode, int(logs.updates[e]) - n_upd + int(logs.first_nonfinite[e, s]))
+                for s in range(len(self.logs))
+                if int(logs.first_nonfinite[e, s]) >= 0
+            ]
+            if bad:
+                env_steps_bad = int(logs.env_steps[e])
+                break
             for s, log in enumerate(self.logs):
                 k = int(logs.task[e, s])
                 n_agents = self.prog.tasks[k].n_agents
@@ -732,12 +812,12 @@ class JaxTrainer:
                         "returns": returns.tolist(),
                         "success": bool(logs.success[e, s]),
                         "package_displacement": None,
-                        "noise_std": float(logs.noise_std[e]),
+                        # The host's float64 value at the episode's first step.
+                        "noise_std": mcfg.noise_std(env_steps - steps),
                         "updates": int(logs.updates[e]),
                         "wall_s": round(wall, 3),
                     }
                 )
-                n_upd = int(logs.n_updates[e])
                 if n_upd:
                     sums = logs.update_sums[e, s]
                     log.write(
@@ -750,9 +830,6 @@ class JaxTrainer:
                             **{f: float(sums[i]) / n_upd for i, f in enumerate(_UPDATE_FIELDS)},
                         }
                     )
-                first = int(logs.first_nonfinite[e, s])
-                if first >= 0 and bad is None:
-                    bad = (s, episode, int(logs.updates[e]) - n_upd + first, env_steps)
                 st = jax.tree.map(lambda x, e=e, s=s: x[e, s], logs.sched)
                 if int(st.reason) != js.REASON_NONE:
                     log.write(
@@ -786,32 +863,32 @@ class JaxTrainer:
                         log.write(rec)
                         if rec["target"]:
                             self.last_eval[s] = rec
-            if bad is not None:
-                break
         self.timers["log"] += time.perf_counter() - t
-        if bad is not None:
-            s, episode, update, env_steps = bad
-            msg = (
-                f"non-finite loss or gradient at update step {update} (seed "
-                f"{self.configs[s].seed}, episode {episode}, env step {env_steps}); training "
-                "stopped, the last good checkpoint is kept"
-                + (
-                    f" (step {self._last_saved})"
-                    if self._last_saved is not None
-                    else " (none was written yet)"
+        if bad:
+            msgs = []
+            for s, episode, update in bad:
+                msg = (
+                    f"non-finite loss or gradient at update step {update} (seed "
+                    f"{self.configs[s].seed}, episode {episode}, env step {env_steps_bad}); "
+                    "training stopped, the last good checkpoint is kept"
+                    + (
+                        f" (step {self._last_saved})"
+                        if self._last_saved is not None
+                        else " (none was written yet)"
+                    )
                 )
-            )
-            self.logs[s].write(
-                {
-                    "type": "stop",
-                    "reason": "nonfinite",
-                    "update": update,
-                    "episode": episode,
-                    "env_steps": env_steps,
-                    "message": msg,
-                }
-            )
-            raise TrainingDiverged(msg)
+                self.logs[s].write(
+                    {
+                        "type": "stop",
+                        "reason": "nonfinite",
+                        "update": update,
+                        "episode": episode,
+                        "env_steps": env_steps_bad,
+                        "message": msg,
+                    }
+                )
+                msgs.append(msg)
+            raise TrainingDiverged("; ".join(msgs))
 
     def run(self) -> list[dict[str, Any]]:
         """Trains every seed until the budget is spent (or a signal stops it); call once.
@@ -845,12 +922,17 @@ class JaxTrainer:
             compiled = _PROGRAMS[self._key][2]
             if compiled is None:
                 t = time.perf_counter()
-                compiled = self._chunk.lower(self.seeds, self.ctr, total_dev).compile()
+                compiled = self._chunk.lower(self.seeds, self.ctr, total_dev, total_dev).compile()
                 self.timers["compile"] += time.perf_counter() - t
                 _PROGRAMS[self._key][2] = compiled
+            every = cfg.checkpoint_every
             while int(self.ctr.episode) < total:
+                episode = int(self.ctr.episode)
+                stop_at = min(total, (episode // every + 1) * every) if every else total
                 t_start = self._segment_s()
-                self.seeds, self.ctr, logs = compiled(self.seeds, self.ctr, total_dev)
+                self.seeds, self.ctr, logs = compiled(
+                    self.seeds, self.ctr, total_dev, jnp.int32(stop_at)
+                )
                 jax.block_until_ready(self.ctr.episode)
                 t_end = self._segment_s()
                 self.timers["run"] += t_end - t_start

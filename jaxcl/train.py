@@ -328,6 +328,8 @@ def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[st
         ``["seed: 0 → 1", ...]``, empty when the run may continue.
     """
     mine = config.to_json()
+    # Runs saved before ``backend`` existed all ran the host loop.
+    saved = {"backend": "pettingzoo", **saved}
     out = []
     for key in sorted(set(mine) | set(saved)):
         if key in RESUMABLE_FIELDS:

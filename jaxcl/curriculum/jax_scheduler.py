@@ -14,7 +14,12 @@ what the host training loop uses), written over arrays so that it runs inside ``
 A tested property: fed the same success sequence, :func:`record` produces the same tasks, counts
 and events as the host scheduler (ordered strategies).
 
-Shape legend: ``K`` tasks in the order, ``W`` the window.
+The strategy is *data*, not program structure: the order's length ``n_order`` and the ``random``
+flag are traced (the arrays have ``K`` rows, the pool size, of which the first ``n_order`` are
+used), so one compiled training program serves every strategy of a comparison.
+
+Shape legend: ``K`` task rows (the pool size; the order uses the first ``n_order``), ``W`` the
+window.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ class SchedState:
         window: ``[K, W]`` bool ring of each task's most recent outcomes.
         total: ``[]`` int32, episodes recorded over all tasks.
         key: typed key of the ``random`` strategy's draws.
+        n_order: ``[]`` int32, tasks in the order (rows ``>= n_order`` are unused).
+        random: ``[]`` bool, the ``random`` strategy (sample every episode, never advance).
+        order: ``[K]`` int32, a caller's id (e.g. the pool index) of each order position.
     """
 
     index: jax.Array  # [] int32
@@ -52,6 +60,9 @@ class SchedState:
     window: jax.Array  # [K, W] bool
     total: jax.Array  # [] int32
     key: jax.Array  # [] typed key
+    n_order: jax.Array  # [] int32
+    random: jax.Array  # [] bool
+    order: jax.Array  # [K] int32
 
 
 class Step(NamedTuple):
@@ -72,35 +83,49 @@ class Step(NamedTuple):
     success_rate: jax.Array
 
 
-def init(n_tasks: int, config: SchedulerConfig, random: bool, key: jax.Array) -> SchedState:
-    """Fresh state over an order of ``n_tasks``; ``random`` draws the first task from ``key``."""
+def init(
+    rows: int,
+    config: SchedulerConfig,
+    random: bool | jax.Array,
+    key: jax.Array,
+    n_order: int | jax.Array | None = None,
+    order: jax.Array | None = None,
+) -> SchedState:
+    """Fresh state with ``rows`` task rows over an order of ``n_order`` (default ``rows``) tasks;
+    ``random`` draws the first task from ``key``. ``random``, ``n_order`` and ``order`` (``[rows]``
+    ids carried along, default ``arange(rows)``) may be traced."""
+    n_order = jnp.asarray(rows if n_order is None else n_order, jnp.int32)
+    order = jnp.arange(rows, dtype=jnp.int32) if order is None else jnp.asarray(order, jnp.int32)
+    random = jnp.asarray(random, bool)
     key, sub = jax.random.split(key)
-    index = jax.random.randint(sub, (), 0, n_tasks) if random else jnp.int32(0)
+    index = jnp.where(random, jax.random.randint(sub, (), 0, n_order), 0)
     return SchedState(
-        index=jnp.asarray(index, jnp.int32),
-        episodes=jnp.zeros(n_tasks, jnp.int32),
-        successes=jnp.zeros(n_tasks, jnp.int32),
-        window=jnp.zeros((n_tasks, config.window), bool),
+        index=index.astype(jnp.int32),
+        episodes=jnp.zeros(rows, jnp.int32),
+        successes=jnp.zeros(rows, jnp.int32),
+        window=jnp.zeros((rows, config.window), bool),
         total=jnp.zeros((), jnp.int32),
         key=key,
+        n_order=n_order,
+        random=random,
+        order=order,
     )
 
 
 def record(
-    state: SchedState, success: jax.Array, config: SchedulerConfig, random: bool
+    state: SchedState, success: jax.Array, config: SchedulerConfig
 ) -> tuple[SchedState, Step]:
     """Records one finished episode on the current task; advances if the rule says so.
 
     Args:
-        state: the scheduler state.
+        state: the scheduler state (its ``random`` flag and ``n_order`` choose the strategy).
         success: ``[]`` bool, the episode's success.
         config: the rule (static: threshold, window, timeout).
-        random: the ``random`` strategy (static).
 
     Returns:
         ``(state, step)``.
     """
-    n_tasks, w = state.window.shape
+    _, w = state.window.shape
     cur = state.index
     n_before = state.episodes[cur]
     episodes = state.episodes.at[cur].add(1)
@@ -109,22 +134,21 @@ def record(
     n = n_before + 1
     fill = jnp.minimum(n, w)
     rate = jnp.sum(window[cur]) / fill.astype(jnp.float32)
-    key = state.key
-    if random:
-        key, sub = jax.random.split(key)
-        nxt = jax.random.randint(sub, (), 0, n_tasks).astype(jnp.int32)
-        reason = jnp.int32(REASON_NONE)
-    else:
-        last = cur == n_tasks - 1
-        threshold = (fill == w) & (rate > config.threshold)
-        timeout = n >= config.timeout
-        reason = jnp.where(
-            last,
-            REASON_NONE,
-            jnp.where(threshold, REASON_THRESHOLD, jnp.where(timeout, REASON_TIMEOUT, REASON_NONE)),
-        ).astype(jnp.int32)
-        nxt = jnp.where(reason != REASON_NONE, cur + 1, cur).astype(jnp.int32)
-    new = SchedState(
+    # random: a fresh uniform draw over the order, never an event.
+    key, sub = jax.random.split(state.key)
+    drawn = jax.random.randint(sub, (), 0, state.n_order)
+    # ordered: threshold (full window, rate > threshold) before timeout; never past the last.
+    last = cur == state.n_order - 1
+    threshold = (fill == w) & (rate > config.threshold)
+    timeout = n >= config.timeout
+    reason = jnp.where(
+        last | state.random,
+        REASON_NONE,
+        jnp.where(threshold, REASON_THRESHOLD, jnp.where(timeout, REASON_TIMEOUT, REASON_NONE)),
+    ).astype(jnp.int32)
+    ordered_next = jnp.where(reason != REASON_NONE, cur + 1, cur)
+    nxt = jnp.where(state.random, drawn, ordered_next).astype(jnp.int32)
+    new = state.replace(
         index=nxt,
         episodes=episodes,
         successes=successes,
@@ -160,6 +184,7 @@ def telemetry(state: SchedState, order: Sequence[str], strategy: str) -> dict:
             "window_fill": fill,
         }
     random = strategy == "random"
+    assert len(order) == int(state.n_order), (order, int(state.n_order))
     return {
         "strategy": strategy,
         "current_task": order[index],

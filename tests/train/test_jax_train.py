@@ -1,8 +1,10 @@
 """The fully jitted JAX training path: scheduler parity, host-format outputs, same update schedule,
 bit-exact resume, seeds-as-vmap == separate runs, sharding == one device, NaN stop, bad input."""
 
+import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -71,8 +73,9 @@ def test_scheduler_rule_matches_the_host_scheduler(strategy):
     rng = np.random.default_rng(1)
     for trial in range(5):
         host = CurriculumScheduler.from_pool(pool, strategy, config=cfg)
-        state = js.init(len(host.order), cfg, False, jax.random.key(0))
-        record = jax.jit(lambda s, x: js.record(s, x, cfg, False))
+        # Four task rows, of which the order uses len(host.order) (1 for "target").
+        state = js.init(4, cfg, False, jax.random.key(0), n_order=len(host.order))
+        record = jax.jit(lambda s, x: js.record(s, x, cfg))
         p = [0.2, 0.8, 0.95][trial % 3]
         for episode in range(40):
             success = bool(rng.random() < p)
@@ -93,13 +96,15 @@ def test_scheduler_rule_matches_the_host_scheduler(strategy):
 
 def test_random_strategy_samples_the_pool_and_never_advances():
     cfg = SchedulerConfig(window=2, timeout=2)
-    state = js.init(4, cfg, True, jax.random.key(3))
+    state = js.init(5, cfg, True, jax.random.key(3), n_order=4)
     seen = []
     for _ in range(200):
         seen.append(int(state.index))
-        state, step = js.record(state, jnp.bool_(True), cfg, True)
+        state, step = js.record(state, jnp.bool_(True), cfg)
         assert int(step.reason) == js.REASON_NONE
-    counts = np.bincount(seen, minlength=4)
+    counts = np.bincount(seen, minlength=5)
+    assert counts[4] == 0 and len(counts) == 5  # the unused fifth row is never drawn
+    counts = counts[:4]
     assert counts.min() > 25  # uniform over 4 tasks: ≈ 50 each
     assert int(state.total) == 200 and int(state.episodes.sum()) == 200
 
@@ -196,6 +201,58 @@ def test_resume_is_bit_exact(tmp_path, runs):
         log.close()
 
 
+def test_strategies_share_one_program_and_random_uses_the_scheduler_seed(tmp_path, runs):
+    before = dict(jt._PROGRAMS)
+    cfg = jax_config(tmp_path / "r", strategy="random")  # the fixture's program, another strategy
+    res = train(cfg)
+    assert res["timers_s"]["compile"] == 0.0 and len(jt._PROGRAMS) == len(before)
+    tasks = [
+        r["task"] for r in read_jsonl(tmp_path / "r" / "metrics.jsonl") if r["type"] == "episode"
+    ]
+    assert set(tasks) == set(POOL)  # sampled from the whole pool
+    other = dataclasses.replace(
+        cfg, out=tmp_path / "r2", scheduler=dataclasses.replace(SCHED, seed=5)
+    )
+    train(other)
+    tasks2 = [
+        r["task"] for r in read_jsonl(tmp_path / "r2" / "metrics.jsonl") if r["type"] == "episode"
+    ]
+    assert tasks2 != tasks  # the scheduler seed drives the draws (12 draws from 2 tasks)
+
+
+def test_checkpoints_on_time_after_resuming_from_an_odd_step(tmp_path):
+    out = tmp_path / "run"
+    train(jax_config(out, episodes=4))  # budget < checkpoint_every: saved at 4
+    train(jax_config(out, episodes=14), resume=True)
+    store = CheckpointStore(out / "checkpoints", max_to_keep=10)
+    assert store.steps()[-3:] == [6, 12, 14]
+    store.close()
+
+
+def test_refuses_to_overwrite_a_host_run_or_another_config(tmp_path):
+    host = tmp_path / "g" / "seed0"
+    train(tiny_config(host, episodes=3, backend="pettingzoo"))
+    group = jt.same_seed_group(jax_config(tmp_path / "g" / "seed0"), [0, 1], tmp_path / "g")
+    with pytest.raises(ValueError, match="already holds a run with checkpoints"):
+        jt.train_group(group, tmp_path / "g")
+    other = tmp_path / "o"
+    train(jax_config(other, episodes=2))
+    for p in (other / "checkpoints").iterdir():  # a run without checkpoints (e.g. killed early)
+        shutil.rmtree(p)
+    with pytest.raises(ValueError, match="different config"):
+        train(jax_config(other, episodes=2, seed=7))
+
+
+def test_configs_saved_before_the_backend_field_still_resume():
+    from jaxcl.train import config_differences
+
+    cfg = tiny_config("x")  # backend="pettingzoo"
+    saved = cfg.to_json()
+    del saved["backend"]
+    assert config_differences(saved, cfg) == []
+    assert config_differences(saved, dataclasses.replace(cfg, backend="jax")) != []
+
+
 def test_resume_refuses_another_config(tmp_path):
     out = tmp_path / "run"
     train(jax_config(out, episodes=6))
@@ -226,8 +283,11 @@ def test_nonfinite_update_stops_before_saving(tmp_path, monkeypatch):
     store = CheckpointStore(out / "checkpoints")
     assert store.steps() == [2, 4]
     store.close()
-    stop = [r for r in read_jsonl(out / "metrics.jsonl") if r["type"] == "stop"]
-    assert stop and stop[0]["update"] == 30
+    records = read_jsonl(out / "metrics.jsonl")
+    stop = [r for r in records if r["type"] == "stop"]
+    assert stop and stop[0]["update"] == 30 and stop[0]["episode"] == 4
+    # As the host loop: the episode with the bad update is not logged.
+    assert [r["episode"] for r in records if r["type"] == "episode"] == [0, 1, 2, 3]
 
 
 def test_backend_selection_and_bad_groups(tmp_path):
@@ -239,6 +299,18 @@ def test_backend_selection_and_bad_groups(tmp_path):
     a, b = jax_config(tmp_path / "e"), jax_config(tmp_path / "f", eval_episodes=3)
     with pytest.raises(ValueError, match="share every field but seed"):
         jt.resolve_group([a, b])
+    # The advance rule is part of the program: another threshold is another group and program.
+    c = jax_config(tmp_path / "h", scheduler=SchedulerConfig(threshold=0.9, window=2, timeout=4))
+    with pytest.raises(ValueError, match="scheduler"):
+        jt.resolve_group([a, c])
+    assert jt._program_key(jt.resolve_group([a]), None) != jt._program_key(
+        jt.resolve_group([c]), None
+    )
+    # ... but the strategy is data: every strategy shares one program.
+    d = jax_config(tmp_path / "i", strategy="random")
+    assert jt._program_key(jt.resolve_group([a]), None) == jt._program_key(
+        jt.resolve_group([d]), None
+    )
     with pytest.raises(ValueError, match="spread pools only"):
         jt.resolve_group([tiny_config(tmp_path / "g", tasks=("tiny-mw2",), backend="jax")])
 
