@@ -422,25 +422,27 @@ def make_chunk(prog: Program):
             seeds = seeds.replace(buffer=buf)
             due = (size >= mcfg.learning_starts) & (env_steps % mcfg.update_every == 0)
 
+            # Only what an update changes goes through the cond; the replay ring (MBs) and the
+            # keys are read-only captures, so the skip branch copies nothing big.
+            buffer, update_key = seeds.buffer, seeds.update_key
+
             def do_updates(args):
-                seeds, ctr, sums, first, n_upd = args
-                learner = seeds.learner
+                learner, ctr, sums, first, n_upd = args
                 for _ in range(mcfg.updates_per_round):
-                    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
-                        seeds.update_key, ctr.updates
-                    )
+                    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(update_key, ctr.updates)
                     learner, m, bad = jax.vmap(one_update, in_axes=(0, 0, None, 0))(
-                        learner, seeds.buffer, ctr.size, keys
+                        learner, buffer, ctr.size, keys
                     )
                     sums = sums + m
                     first = jnp.where((first < 0) & bad, n_upd, first)
                     n_upd = n_upd + 1
                     ctr = ctr.replace(updates=ctr.updates + 1)
-                return seeds.replace(learner=learner), ctr, sums, first, n_upd
+                return learner, ctr, sums, first, n_upd
 
-            seeds, ctr, sums, first, n_upd = jax.lax.cond(
-                due, do_updates, lambda a: a, (seeds, ctr, sums, first, n_upd)
+            learner, ctr, sums, first, n_upd = jax.lax.cond(
+                due, do_updates, lambda a: a, (seeds.learner, ctr, sums, first, n_upd)
             )
+            seeds = seeds.replace(learner=learner)
             return (seeds, ctr, state, next_obs, ret + reward, sums, first, n_upd), None
 
         carry0 = (
