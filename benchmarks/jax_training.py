@@ -10,7 +10,8 @@ Three measurements, side by side in one run, all with the default MADDPG config 
 1. ``train_vs_updates``: the JAX path's training wall time (compiled, one seed, ``--env-steps``)
    against the wall time of *its updates alone*: the same number of updates, same vmap over one
    seed, same sampling from a full device ring, in one ``lax.scan``. Issue target: ratio ≤ 1.3.
-2. ``seeds_scaling``: the same run with ``--seeds`` seeds in one program vs one seed.
+2. ``seeds_scaling``: the same run with ``--seeds`` seeds in one program vs one seed, and the same
+   ratio for the updates alone (so the scaling of the loop and of the update can be told apart).
    Issue target: ≤ 2.5× for five seeds.
 3. ``curriculum_ratio``: the same ``jaxcl curriculum`` comparison (4 strategies × 3 seeds on
    ``spread-curriculum``, identical config, update schedule and ``--curriculum-steps`` budget) on
@@ -189,12 +190,16 @@ def main() -> None:
         )
         print(json.dumps(records[-1]), flush=True)
         many = train_wall(tmp, args.env_steps, args.seeds)
+        alone_many = updates_alone(many["updates"], args.seeds)
         records.append(
             {
                 "kind": "seeds_scaling",
                 "one_seed": one,
                 "many_seeds": many,
                 "ratio": round(many["run_s"] / one["run_s"], 3),
+                # The same decomposition for S seeds: how much of the scaling is the update's.
+                "updates_alone_many_seeds": alone_many,
+                "updates_alone_ratio": round(alone_many["run_s"] / alone["run_s"], 3),
                 "target_ratio_max": 2.5,
                 "loadavg_1min": os.getloadavg()[0],
             }

@@ -350,12 +350,25 @@ def _hyper(theta, alpha, weights) -> tuple[np.float32, np.float32, np.ndarray]:
     return vals[0], vals[1], w.astype(np.float32)
 
 
+def task_sharding(k: int, n_devices: int | None = None):
+    """``NamedSharding`` of a leading task axis over all devices on a 1-D ``"tasks"`` mesh, or
+    None with one device or when ``k`` is not a multiple of the device count."""
+    devices = jax.devices()
+    n = len(devices) if n_devices is None else n_devices
+    if n < 2 or k % n:
+        return None
+    mesh = jax.sharding.Mesh(np.asarray(devices[:n]), ("tasks",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("tasks"))
+
+
 @functools.lru_cache(maxsize=16)
-def _compiled_score(env: JaxSpread, n_steps: int, k: int, e: int):
-    """The compiled :func:`score_pool` program for one shape, with its compile seconds."""
+def _compiled_score(env: JaxSpread, n_steps: int, k: int, e: int, shard: bool = True):
+    """The compiled :func:`score_pool` program for one shape, with its compile seconds and the
+    task-axis sharding of its inputs (None: one device)."""
     t0 = time.perf_counter()
+    sharding = task_sharding(k) if shard else None
     params = jax.tree.map(
-        lambda x: jax.ShapeDtypeStruct((k, *x.shape), x.dtype),
+        lambda x: jax.ShapeDtypeStruct((k, *x.shape), x.dtype, sharding=sharding),
         env.task_params(SpreadTask("shape", 1, 1)),
     )
     f32 = jax.ShapeDtypeStruct((), jnp.float32)
@@ -368,7 +381,7 @@ def _compiled_score(env: JaxSpread, n_steps: int, k: int, e: int):
         f32,
         jax.ShapeDtypeStruct((3,), jnp.float32),
     ).compile()
-    return compiled, time.perf_counter() - t0
+    return compiled, time.perf_counter() - t0, sharding
 
 
 def score_spread_tasks(
@@ -379,8 +392,13 @@ def score_spread_tasks(
     theta: float = DEFAULT_THETA,
     alpha: float = DEFAULT_ALPHA,
     weights: Sequence[float] = DEFAULT_WEIGHTS,
+    shard: bool = True,
 ) -> PoolScores:
     """Rolls out and scores ``episodes`` uniform-random episodes of every task in one program.
+
+    With several devices, the task axis is sharded over them (``NamedSharding`` on a 1-D
+    ``"tasks"`` mesh) when the task count is a multiple of the device count; results equal the
+    single-device run (``shard=False``).
 
     The JAX counterpart of ``[score_task(t, rollout(t, E, seed)) for t in tasks]``: same
     policy, same metric, same per-task ``n_goals``/``local_ratio``, different random streams
@@ -405,9 +423,13 @@ def score_spread_tasks(
     tasks = list(tasks)
     env, params, n_steps = _pool(tasks)
     hits = _compiled_score.cache_info().hits
-    compiled, compile_s = _compiled_score(env, n_steps, len(tasks), int(episodes))
+    compiled, compile_s, sharding = _compiled_score(
+        env, n_steps, len(tasks), int(episodes), bool(shard)
+    )
     if _compiled_score.cache_info().hits > hits:
         compile_s = 0.0
+    if sharding is not None:
+        params = jax.device_put(params, sharding)
     t0 = time.perf_counter()
     scores, outcome = compiled(params, jnp.asarray(seeds.astype(np.uint32)), *hyper)
     scores, outcome = jax.device_get((scores, outcome))

@@ -262,3 +262,43 @@ def test_backends_agree_within_sampling_error():
                     f"{a['name']} {key}: jax {ma:.4f} vs pettingzoo {mb:.4f}, z = {z:.1f}"
                 )
     assert not failures, "\n".join(failures)
+
+
+_TASK_SHARD_SCRIPT = """
+import json
+import jax, numpy as np
+from jaxcl.envs.jax_rollout import _compiled_score, score_spread_tasks, task_sharding
+from jaxcl.tasks import SpreadTask
+assert jax.device_count() == 2, jax.devices()
+assert task_sharding(4) is not None and task_sharding(3) is None
+tasks = [SpreadTask(f"t{i}", n_agents=1 + i % 3, n_landmarks=1 + i % 2, local_ratio=0.5 * (i % 3))
+         for i in range(4)]
+a = score_spread_tasks(tasks, 8, 3, shard=True)
+b = score_spread_tasks(tasks, 8, 3, shard=False)
+diff = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
+           for sa, sb in zip(a.scores, b.scores) for x, y in zip(sa, sb))
+rdiff = max(float(np.max(np.abs(x - y))) for x, y in zip(a.returns, b.returns))
+programs = _compiled_score.cache_info().currsize
+print(json.dumps(dict(diff=diff, rdiff=rdiff, programs=programs)))
+"""
+
+
+def test_task_axis_sharded_over_two_devices_equals_one_device():
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env.pop("JAX_PLATFORMS", None)
+    proc = subprocess.run(
+        [sys.executable, "-c", _TASK_SHARD_SCRIPT],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["diff"] <= 1e-5 and res["rdiff"] <= 1e-5, res
+    assert res["programs"] == 2  # a sharded and an unsharded program
