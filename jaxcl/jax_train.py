@@ -57,10 +57,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -78,12 +75,15 @@ from jaxcl.envs.jax_spread import JaxSpread, SpreadParams
 from jaxcl.maddpg import Batch, MADDPGConfig, MADDPGState, init_state, make_networks, make_update
 from jaxcl.runlog import RunLog, read_jsonl
 from jaxcl.train import (
+    StopSignals,
     TrainConfig,
     TrainingDiverged,
     _before,
     _check_writable,
     config_differences,
     noise_std_jnp,
+    refuse_existing_run,
+    write_config,
 )
 
 #: Version of this path's checkpoint ``meta`` layout.
@@ -626,10 +626,7 @@ class JaxTrainer:
         self._place()
         self._last_saved = self.resumed_from
         for c in self.configs:
-            path = Path(c.out) / "config.json"
-            tmp = path.with_name("config.json.tmp")
-            tmp.write_text(json.dumps(c.to_json(), indent=2) + "\n")
-            os.replace(tmp, path)
+            write_config(Path(c.out), c)
         self.logs = [
             RunLog(
                 Path(c.out) / "metrics.jsonl",
@@ -651,7 +648,6 @@ class JaxTrainer:
                         "skipped": [list(s) for s in self._skipped],
                     }
                 )
-        self._stop_signal: int | None = None
 
     # ---------------------------------------------------------------------------- state
 
@@ -666,23 +662,11 @@ class JaxTrainer:
         for c in self.configs:
             out = Path(c.out)
             ckpt = out / "checkpoints"
-            held = ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
-            if out != self.group and held:
-                raise ValueError(
-                    f"--out {out} already holds a run with checkpoints (in {ckpt}); refusing to "
-                    "overwrite it: use another --out (nothing was deleted)"
-                )
-            saved = None
-            try:
-                saved = json.loads((out / "config.json").read_text())
-            except (OSError, json.JSONDecodeError):
-                saved = None
-            diff = config_differences(saved, c) if isinstance(saved, dict) else []
-            if diff:
-                raise ValueError(
-                    f"--out {out} holds a run with a different config ({'; '.join(diff)}); "
-                    "refusing to overwrite it: use another --out"
-                )
+            # A seed folder of a group may hold a host-loop run's own checkpoints.
+            held = []
+            if out != self.group and ckpt.is_dir():
+                held = sorted(int(p.name) for p in ckpt.iterdir() if p.name.isdigit())
+            refuse_existing_run(out, c, held)
 
     def _place(self) -> None:
         if self.sharding is not None:
@@ -764,12 +748,6 @@ class JaxTrainer:
 
     def _segment_s(self) -> float:
         return time.perf_counter() - self._t0 if hasattr(self, "_t0") else 0.0
-
-    def _on_signal(self, signum, frame) -> None:
-        self._stop_signal = signum
-        signal.signal(
-            signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler
-        )
 
     def _write_chunk(self, logs: EpisodeLog, t_start: float, t_end: float) -> None:
         """Writes one chunk's records to every seed's metrics.jsonl (host format)."""
@@ -901,10 +879,7 @@ class JaxTrainer:
         """
         cfg = self.configs[0]
         self._t0 = time.perf_counter()
-        handlers = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                handlers[sig] = signal.signal(sig, self._on_signal)
+        signals = StopSignals().__enter__()
         show = sys.stdout.isatty() if cfg.progress is None else bool(cfg.progress)
         bar = None
         total = self.prog.total_episodes
@@ -945,15 +920,14 @@ class JaxTrainer:
                 if bar is not None:
                     bar.n = episode
                     bar.refresh()
-                if self._stop_signal is not None:
-                    stopped = signal.Signals(self._stop_signal).name
+                if signals.signum is not None:
+                    stopped = signals.name
                     break
             self.save()
         finally:
             if bar is not None:
                 bar.close()
-            for sig, h in handlers.items():
-                signal.signal(sig, h)
+            signals.__exit__()
             self.store.close()
             for log in self.logs:
                 log.close()

@@ -584,7 +584,6 @@ class Trainer:
                     "skipped": [list(s) for s in self._skipped],
                 }
             )
-        self._stop_signal: int | None = None
         self._acc0 = jax.device_put(_acc_zero())
 
     # -------------------------------------------------------------------------------- state
@@ -670,31 +669,10 @@ class Trainer:
         return [rec for rec in records if _before(rec, self.episode)]
 
     def _refuse_existing_run(self) -> None:
-        steps = self.store.steps()
-        cfg_path = self.out / "config.json"
-        saved = None
-        if cfg_path.is_file():
-            try:
-                saved = json.loads(cfg_path.read_text())
-            except (OSError, json.JSONDecodeError):
-                saved = None
-        diff = config_differences(saved, self.config) if isinstance(saved, dict) else []
-        if diff:
-            raise ValueError(
-                f"--out {self.out} holds a run with a different config ({'; '.join(diff)}); "
-                "refusing to overwrite it: use another --out"
-            )
-        if steps:
-            raise ValueError(
-                f"--out {self.out} already holds a run with checkpoints {steps}; pass --resume "
-                "to continue it, or use another --out (nothing was deleted)"
-            )
+        refuse_existing_run(self.out, self.config, self.store.steps())
 
     def _write_config(self) -> None:
-        path = self.out / "config.json"
-        tmp = path.with_name("config.json.tmp")
-        tmp.write_text(json.dumps(self.config.to_json(), indent=2) + "\n")
-        os.replace(tmp, path)
+        write_config(self.out, self.config)
 
     # -------------------------------------------------------------------------------- envs
 
@@ -855,13 +833,6 @@ class Trainer:
         self._last_saved = self.episode
         self.timers["checkpoint"] += time.perf_counter() - t
 
-    def _on_signal(self, signum, frame) -> None:
-        self._stop_signal = signum
-        # A second signal gets the default behaviour (the checkpoint on disk stays valid).
-        signal.signal(
-            signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler
-        )
-
     def run(self) -> dict[str, Any]:
         """Trains until the budget is spent (or a signal / divergence stops it). Call once: it
         closes the log, the checkpoint manager and the environments when it returns.
@@ -874,10 +845,7 @@ class Trainer:
         """
         cfg = self.config
         self._t0 = time.perf_counter()
-        handlers = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                handlers[sig] = signal.signal(sig, self._on_signal)
+        signals = StopSignals().__enter__()
         show = sys.stdout.isatty() if cfg.progress is None else bool(cfg.progress)
         bar = None
         if show:
@@ -935,8 +903,8 @@ class Trainer:
                 if bar is not None:
                     bar.update(1 if cfg.episodes else self.env_steps - steps_before)
                     bar.set_postfix(task=task_name, ret=f"{rec['return_mean']:.2f}")
-                if self._stop_signal is not None:
-                    stopped = signal.Signals(self._stop_signal).name
+                if signals.signum is not None:
+                    stopped = signals.name
                     break
             if stopped is None and self.last_eval_at != self.episode:
                 self._evaluate_all()
@@ -944,8 +912,7 @@ class Trainer:
         finally:
             if bar is not None:
                 bar.close()
-            for sig, h in handlers.items():
-                signal.signal(sig, h)
+            signals.__exit__()
             self.store.close()
             self.log.close()
             for env in self._envs.values():
@@ -1017,6 +984,69 @@ def uses_jax(config: TrainConfig) -> bool:
 
 
 # ------------------------------------------------------------------------------------- helpers
+
+
+def refuse_existing_run(out: Path, config: TrainConfig, steps: Sequence[int]) -> None:
+    """Never overwrite a user's run: ``ValueError`` if ``out/config.json`` holds another config, or
+    if ``steps`` (the checkpoints of the run to be started) is not empty. Shared by both paths."""
+    saved = None
+    cfg_path = Path(out) / "config.json"
+    if cfg_path.is_file():
+        try:
+            saved = json.loads(cfg_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            saved = None
+    diff = config_differences(saved, config) if isinstance(saved, dict) else []
+    if diff:
+        raise ValueError(
+            f"--out {out} holds a run with a different config ({'; '.join(diff)}); "
+            "refusing to overwrite it: use another --out"
+        )
+    if steps:
+        raise ValueError(
+            f"--out {out} already holds a run with checkpoints {list(steps)}; pass --resume "
+            "to continue it, or use another --out (nothing was deleted)"
+        )
+
+
+def write_config(out: Path, config: TrainConfig) -> None:
+    """Writes ``out/config.json`` atomically."""
+    path = Path(out) / "config.json"
+    tmp = path.with_name("config.json.tmp")
+    tmp.write_text(json.dumps(config.to_json(), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+class StopSignals:
+    """SIGTERM/SIGINT → a flag, read between episodes (or chunks); a second signal gets the
+    default behaviour (checkpoints on disk stay valid). Installs only in the main thread; use as
+    a context manager around the loop."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def _on_signal(self, signum, frame) -> None:
+        self.signum = signum
+        signal.signal(
+            signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler
+        )
+
+    @property
+    def name(self) -> str | None:
+        """``"SIGTERM"``/``"SIGINT"`` once one arrived, else None."""
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        self._old = {}
 
 
 def _is_int(v: Any) -> bool:
