@@ -233,6 +233,9 @@ def test_refuses_to_overwrite_a_host_run_or_another_config(tmp_path):
     host = tmp_path / "g" / "seed0"
     train(tiny_config(host, episodes=3, backend="pettingzoo"))
     group = jt.same_seed_group(jax_config(tmp_path / "g" / "seed0"), [0, 1], tmp_path / "g")
+    with pytest.raises(ValueError, match="seed0 holds a run"):  # another config, with checkpoints
+        jt.train_group(group, tmp_path / "g")
+    (host / "config.json").unlink()  # even without its config, its checkpoints are kept
     with pytest.raises(ValueError, match="already holds a run with checkpoints"):
         jt.train_group(group, tmp_path / "g")
     other = tmp_path / "o"
