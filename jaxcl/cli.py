@@ -272,10 +272,10 @@ class Validate:
 class Reproduce:
     """Run the whole pipeline — score the curriculum pools, validate the metric on both
     validation suites, compare curriculum strategies with MADDPG, draw the figures — and write
-    DIR/report.md. With no flags: the quick size (about 5 minutes on 2 CPU cores)."""
+    DIR/report.md. With no flags: the quick size (about a minute on 2 CPU cores)."""
 
     quick: bool = True
-    """Small but real sizes (a few minutes on 2 CPU cores). This is the default."""
+    """Small but real sizes (about a minute on 2 CPU cores, jax backend). This is the default."""
     full: bool = False
     """Paper-size protocol (50 episodes per task, both pools, 3 seeds, 60k env steps per run,
     timeout 300: many hours on a CPU); overrides --quick."""

@@ -96,7 +96,7 @@ def reproduce(
 
     Args:
         out_dir: output directory (created; must be writable).
-        size: :data:`QUICK` (≈ 5 minutes on 2 CPU cores) or :data:`FULL` (hours).
+        size: :data:`QUICK` (≈ 1 minute on 2 CPU cores, jax backend) or :data:`FULL` (hours).
         seed: seed of every rollout and statistic.
         backend: ``jax`` (spread scoring and training on the JAX env; MultiWalker always on
             PettingZoo) or ``pettingzoo`` (everything on the PettingZoo envs).
@@ -107,14 +107,16 @@ def reproduce(
     out = Path(out_dir)
     ensure_writable_dir(out)
     t_start = time.perf_counter()
-    # Relative stage costs, from the quick size's measured wall times on 2 CPU cores (5 s, 3 s,
-    # 7 s, 85 s, 2 s); only used for the "about N s left" estimate.
+    # Relative stage costs, from the quick size's measured wall times on 2 CPU cores (jax
+    # backend: 6 s, 3 s, 7 s, 34 s, 1 s; the pettingzoo backend's curriculum stage took 85 s);
+    # only used for the "about N s left" estimate.
+    curriculum_weight = 5.7 if backend == "jax" else 14.0
     weights = {
         "score curriculum pools": 1.0,
-        "validate spread-validation": 0.6,
-        "validate multiwalker-validation": 1.4,
-        **{f"curriculum {p}": 17.0 for p in size.curriculum_pools},
-        "figures": 0.4,
+        "validate spread-validation": 0.5,
+        "validate multiwalker-validation": 1.2,
+        **{f"curriculum {p}": curriculum_weight for p in size.curriculum_pools},
+        "figures": 0.2,
     }
     stages = _Stages(weights)
     progress = sys.stdout.isatty()
@@ -191,7 +193,7 @@ def reproduce(
         wall_s=wall,
     )
     report = out / "report.md"
-    report.write_text(_report(size, seed, pool_rows, tables, comparisons, wall))
+    report.write_text(_report(size, seed, pool_rows, tables, comparisons, wall, backend))
     print(f"done in {wall:.0f} s; report: {report}")
     return report
 
@@ -200,14 +202,20 @@ def _fmt(v) -> str:
     return "n/a" if v is None or v != v else f"{v:.3f}"
 
 
-def _report(size, seed, pool_rows, tables, comparisons, wall) -> str:
+def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> str:
+    where = (
+        "Simple Spread on the JAX env (scoring and MADDPG training jitted), MultiWalker on "
+        "PettingZoo"
+        if backend == "jax"
+        else "every env on PettingZoo"
+    )
     lines = [
         "# jaxcl reproduce",
         "",
         f"Seed {seed}; {size.validation_episodes} random-policy episodes per validation task, "
         f"{size.pool_episodes} per pool task; {size.permutations} permutations, "
-        f"{size.bootstrap} bootstrap resamples; wall time {wall:.0f} s. Provenance: "
-        "[metadata.json](metadata.json).",
+        f"{size.bootstrap} bootstrap resamples; wall time {wall:.0f} s; backend {backend} "
+        f"({where}). Provenance: [metadata.json](metadata.json).",
         "",
         "## Table I — does complexity predict random-policy difficulty?",
         "",
