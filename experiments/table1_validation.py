@@ -5,6 +5,7 @@ experiments/results/table1/metadata.json. Default size: K = 20 episodes per task
 finish in a few minutes on a 2-core CPU); --smoke: K = 2 on the first 4 tasks of each suite.
 
     python experiments/table1_validation.py [--episodes K] [--seed S] [--smoke] [--out DIR]
+        [--backend jax|pettingzoo]
 """
 
 import argparse
@@ -25,6 +26,12 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--smoke", action="store_true", help="2 episodes, 4 tasks per suite")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "table1")
+    ap.add_argument(
+        "--backend",
+        choices=("jax", "pettingzoo"),
+        default="jax",
+        help="jax: spread rolled out and scored in one jitted program (MultiWalker: PettingZoo)",
+    )
     args = ap.parse_args()
     episodes = 2 if args.smoke else args.episodes
     n_perm, n_boot = (500, 200) if args.smoke else (10000, 2000)
@@ -36,15 +43,28 @@ def main():
             suite = dataclasses.replace(suite, tasks=suite.tasks[:4])
         t0 = time.perf_counter()
         res = validate_suite(
-            suite, episodes, args.seed, args.out / family, n_permutations=n_perm, n_boot=n_boot
+            suite,
+            episodes,
+            args.seed,
+            args.out / family,
+            n_permutations=n_perm,
+            n_boot=n_boot,
+            backend=args.backend,
         )[family]
         walls[family] = time.perf_counter() - t0
         rows = {r["metric"]: r["rho"] for r in res["rows"]}
+        if res["backend"] == "jax":  # rollouts and metric ran in one program
+            timing = f"rollouts + metric {res['rollout_s']:.2f} s compiled (compile {res['compile_s']:.1f} s)"
+        else:
+            timing = (
+                f"rollouts {res['rollout_s']:.1f} s, metric {res['metric_s']:.2f} s "
+                f"(compiled: {res['metric_steady_s']:.3f} s)"
+            )
         print(
             f"{name}: rho combined {rows['combined']:.3f}, entropy {rows['entropy']:.3f}, "
             f"interference {rows['interference']:.3f}, agent count {rows['parameter']:.3f}, "
-            f"held-out {res['heldout']['rho']:.3f}; rollouts {res['rollout_s']:.1f} s, "
-            f"metric {res['metric_s']:.2f} s (compiled: {res['metric_steady_s']:.3f} s), wall {walls[family]:.1f} s",
+            f"held-out {res['heldout']['rho']:.3f}; backend {res['backend']}: {timing}, "
+            f"wall {walls[family]:.1f} s",
             flush=True,
         )
     write_metadata(
@@ -53,6 +73,7 @@ def main():
         seeds=[args.seed],
         episodes=episodes,
         smoke=args.smoke,
+        backend=args.backend,
         permutations=n_perm,
         bootstrap=n_boot,
         wall_s={**walls, "total": time.perf_counter() - t_all},
