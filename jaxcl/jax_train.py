@@ -167,7 +167,6 @@ class EpisodeLog(NamedTuple):
     active: jax.Array  # [E] bool, the episode ran (False past the budget)
     env_steps: jax.Array  # [E] after the episode
     updates: jax.Array  # [E] after the episode
-    noise_std: jax.Array  # [E] at the episode's first step
     n_updates: jax.Array  # [E] updates in the episode
     task: jax.Array  # [E, S] pool index
     returns: jax.Array  # [E, S, N]
@@ -401,7 +400,6 @@ def make_chunk(prog: Program):
         params = jax.vmap(task_params)(task)
         reset_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(seeds.env_key, ctr.episode)
         obs, state = jax.vmap(env.reset)(reset_keys, params)
-        noise0 = noise_std_jnp(mcfg, ctr.env_steps)
 
         def step(c, _):
             seeds, ctr, state, obs, ret, sums, first, n_upd = c
@@ -479,7 +477,6 @@ def make_chunk(prog: Program):
             active=jnp.bool_(True),
             env_steps=ctr.env_steps,
             updates=ctr.updates,
-            noise_std=noise0,
             n_updates=n_upd,
             task=task,
             returns=jnp.where(params.agent_mask, ret, 0.0),
@@ -499,7 +496,6 @@ def make_chunk(prog: Program):
             active=jnp.bool_(False),
             env_steps=ctr.env_steps,
             updates=ctr.updates,
-            noise_std=jnp.float32(0.0),
             n_updates=jnp.int32(0),
             task=z,
             returns=jnp.zeros((s, env.n_max)),
