@@ -1,11 +1,13 @@
-"""MultiWalker (``pettingzoo.sisl.multiwalker_v9``) with truncation and fall-aware recording.
+"""MultiWalker (``pettingzoo.sisl.multiwalker_v10``) with fall-aware recording.
 
-Three corrections to the stock environment's reporting, none to its dynamics or rewards:
+``multiwalker_v10`` (PettingZoo 1.28) reports reaching ``max_cycles`` as **truncation** and keeps
+natural endings (a fall, the package dropping, arrival) as terminations — what jaxcl used to fake
+on ``multiwalker_v9`` by building it with ``max_cycles + 1``. The adapter keeps two things of its
+own, none of them touching dynamics or rewards:
 
-* **Truncation.** The stock env reports reaching ``max_cycles`` as *termination*, so TD targets
-  would not bootstrap. The adapter builds it with ``max_cycles + 1`` and ends the episode itself
-  after ``max_cycles`` steps, reporting ``truncated = True`` (``terminated = False``) for every
-  walker still in the episode. A real termination at that same step (a fall, arrival) wins.
+* **Termination wins.** When a walker terminates on the step that also reaches ``max_cycles``,
+  v10 flags it as truncated too; the adapter clears its truncation, so ``terminated`` and
+  ``truncated`` are never both True and TD targets do not bootstrap through a fall.
 * **Alive.** A fallen walker is done and, with ``remove_on_fall``, its body is destroyed
   (``hull is None``) — also on the last frame of an episode. :meth:`MultiWalkerTaskEnv.alive` is
   False for a walker that has fallen or whose body is gone.
@@ -23,28 +25,28 @@ displacement (``package.x`` now minus at reset, Box2D world units; a terrain ste
 from __future__ import annotations
 
 import numpy as np
-from pettingzoo.sisl import multiwalker_v9
+import pettingzoo
 
 from jaxcl.envs.base import TaskEnv
 from jaxcl.tasks import MultiWalkerTask
+
+#: PettingZoo registry id of the wrapped environment.
+ENV_ID = "sisl/multiwalker-v10"
 
 
 class MultiWalkerTaskEnv(TaskEnv):
     """Parallel MultiWalker of a :class:`~jaxcl.tasks.MultiWalkerTask`, with recording hooks.
 
     Args:
-        task: the task; every parameter but ``name`` is passed to ``multiwalker_v9``.
+        task: the task; every parameter but ``name`` is passed to ``multiwalker_v10``.
         seed: see :class:`~jaxcl.envs.base.TaskEnv`.
     """
 
     position_scale = "package_length"
 
     def __init__(self, task: MultiWalkerTask, seed: int | None = None) -> None:
-        params = task.params()
-        params["max_cycles"] = task.max_cycles + 1  # we truncate at max_cycles ourselves
-        super().__init__(multiwalker_v9.parallel_env(**params), task, seed)
-        self.agents = []
-        self._steps = 0
+        # The registry (PettingZoo >= 1.28) rather than the deprecated module import.
+        super().__init__(pettingzoo.make("parallel", ENV_ID, **task.params()), task, seed)
         self._start_x = 0.0
 
     @property
@@ -53,25 +55,18 @@ class MultiWalkerTaskEnv(TaskEnv):
         return self.unwrapped.env
 
     def _set_max_cycles(self, value: int) -> None:
-        self.base.max_cycles = value + 1
+        self.base.max_cycles = value
 
     def reset(self, seed=None, options=None):
         out = super().reset(seed=seed, options=options)
-        self.agents = list(self.env.agents)
-        self._steps = 0
         self._start_x = float(self.base.package.position.x)
         return out
 
     def step(self, actions):
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
-        self._steps += 1
-        if self._steps >= self._max_cycles:
-            for agent in terminations:
-                if not terminations[agent]:
-                    truncations[agent] = True
-            self.agents = []
-        else:
-            self.agents = list(self.env.agents)
+        truncations = {
+            a: bool(t) and not terminations.get(a, False) for a, t in truncations.items()
+        }
         return obs, rewards, terminations, truncations, infos
 
     def positions(self) -> np.ndarray:

@@ -109,7 +109,7 @@ class SpreadTask:
 
 @dataclasses.dataclass(frozen=True)
 class MultiWalkerTask:
-    """PettingZoo SISL MultiWalker (``multiwalker_v9``); defaults are PettingZoo's.
+    """PettingZoo SISL MultiWalker (``multiwalker_v10``); defaults are PettingZoo's.
 
     Attributes:
         name: unique task name within a suite.

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from pettingzoo.sisl import multiwalker_v9
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from jaxcl.envs import MultiWalkerTaskEnv, make_env
@@ -48,15 +47,6 @@ def test_parallel_seed():
     )
 
 
-def test_stock_env_reports_max_cycles_as_termination():
-    # The behaviour the adapter corrects (FIELD-NOTES): stock multiwalker terminates at max_cycles.
-    env = multiwalker_v9.parallel_env(max_cycles=20)
-    env.reset(seed=0)
-    for _ in range(20):
-        _, _, term, trunc, _ = _zero_step(env)
-    assert all(term.values()) and not any(trunc.values())
-
-
 def test_max_cycles_is_truncation_not_termination():
     env = make_env(MultiWalkerTask("t", max_cycles=20))
     env.reset(seed=0)
@@ -73,14 +63,33 @@ def test_max_cycles_is_truncation_not_termination():
     assert np.isfinite(env.package_displacement)
 
 
-def test_max_cycles_setter_keeps_the_env_one_step_longer():
+def test_max_cycles_setter_reaches_the_real_env():
     env = make_env(MultiWalkerTask("t", max_cycles=500))
     env.max_cycles = 5
-    assert env.unwrapped.env.max_cycles == 6
+    assert env.unwrapped.env.max_cycles == 5
     env.reset(seed=0)
     for _ in range(5):
         _, _, term, trunc, _ = _zero_step(env)
     assert all(trunc.values()) and not any(term.values())
+    assert env.agents == []
+
+
+def test_a_fall_on_the_last_step_is_termination_only():
+    # Find a seed whose random walk falls at step s, rebuild with max_cycles = s: the fall and the
+    # time limit coincide; the adapter must report termination (no bootstrap) and no truncation.
+    task = MultiWalkerTask("t", max_cycles=300)
+    env, seed, steps, _, _ = _random_until_fall(task)
+    env = make_env(MultiWalkerTask("t", max_cycles=steps))
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(
+            {a: rng.uniform(-1, 1, 4).astype(np.float32) for a in env.agents}
+        )
+    assert env.agents == [] and not env.alive().all()
+    assert all(term.values())
+    assert not any(term[a] and trunc[a] for a in term)
+    assert not any(trunc.values())
 
 
 def test_positions_are_hull_minus_package_over_package_length():
@@ -152,7 +161,7 @@ def test_without_remove_on_fall_the_body_stays_but_is_not_alive():
 def test_make_env_returns_the_adapter():
     env = make_env(MultiWalkerTask("t"), seed=3)
     assert isinstance(env, MultiWalkerTaskEnv)
-    assert env.metadata["name"] == "multiwalker_v9"
+    assert env.metadata["name"].startswith("multiwalker_v")
     o1, _ = env.reset()
     o2, _ = make_env(MultiWalkerTask("t"), seed=3).reset()
     np.testing.assert_array_equal(o1["walker_0"], o2["walker_0"])

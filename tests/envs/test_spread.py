@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from mpe2 import simple_spread_v3, simple_v3
+from mpe2 import simple_spread_v4, simple_v3
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from jaxcl.envs import SpreadTaskEnv, make_env
@@ -41,7 +41,7 @@ def test_spaces_and_entity_counts(n, m):
 
 def test_equal_counts_match_stock_mpe2_exactly():
     ours = parallel_env(n_agents=3, n_landmarks=3, local_ratio=0.5, max_cycles=25)
-    stock = simple_spread_v3.parallel_env(
+    stock = simple_spread_v4.parallel_env(
         N=3, local_ratio=0.5, max_cycles=25, continuous_actions=True
     )
     o1, _ = ours.reset(seed=7)
@@ -72,16 +72,16 @@ def test_reward_with_more_landmarks_than_agents():
 
 def test_the_pitfall_is_real_in_stock_mpe2():
     # Why the variant copies metadata: stock mpe2 envs share one dict and rename each other.
-    stock = simple_spread_v3.parallel_env()
+    stock = simple_spread_v4.parallel_env()
     simple_v3.parallel_env()
     assert stock.metadata["name"] == "simple_v3"
 
 
 def test_variant_does_not_rename_other_mpe_envs():
-    stock = simple_spread_v3.parallel_env()
-    assert stock.metadata["name"] == "simple_spread_v3"
+    stock = simple_spread_v4.parallel_env()
+    assert stock.metadata["name"] == "simple_spread_v4"
     variant = make_env(SpreadTask("t", n_agents=2, n_landmarks=4))
-    assert stock.metadata["name"] == "simple_spread_v3"
+    assert stock.metadata["name"] == "simple_spread_v4"
     assert variant.metadata["name"] == "jaxcl_spread_v0"
     assert variant.unwrapped.metadata is not type(stock.unwrapped).metadata
     # ... and creating stock envs afterwards does not rename the variant.

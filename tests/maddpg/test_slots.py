@@ -1,8 +1,8 @@
-"""Slot layout against real mpe2 simple_spread_v3 observations, parsed by hand from the world."""
+"""Slot layout against real mpe2 simple_spread_v4 observations, parsed by hand from the world."""
 
 import numpy as np
 import pytest
-from mpe2 import simple_spread_v3
+from mpe2 import simple_spread_v4
 
 from jaxcl.maddpg.slots import (
     SpreadSlotLayout,
@@ -17,7 +17,7 @@ from jaxcl.maddpg.slots import (
 
 def stepped_env(n, seed=0, steps=3):
     """A continuous-action spread env after a few random steps (so velocities are non-zero)."""
-    env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=25)
+    env = simple_spread_v4.parallel_env(N=n, continuous_actions=True, max_cycles=25)
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     for _ in range(steps):
