@@ -12,7 +12,7 @@ logs the advance events. ``jaxcl train --task X`` is the one-task pool with stra
 
 **One learner for the whole run.** ``n_max`` (agent slots) and, for spread, ``l_max`` (landmark
 slots) are fixed for a run — by default the largest of the tasks trained on — so every task's
-observations fit the same slots (:mod:`jaxcl.maddpg.slots`), and the update and the policies are
+observations fit the same slots (:mod:`jaxcl.envs.slots`), and the update and the policies are
 compiled once whatever the task. One environment instance per task is cached and reused
 (every episode resets it with its own seed).
 
@@ -95,6 +95,8 @@ import numpy as np
 from jaxcl.checkpoint import CheckpointStore, NoCheckpointError, keys_from_data, keys_to_data
 from jaxcl.curriculum import CurriculumScheduler, PoolEntry, SchedulerConfig
 from jaxcl.envs.rollout import stack_obs
+from jaxcl.envs.slots import agent_mask as slot_agent_mask
+from jaxcl.envs.slots import multiwalker_slot_obs, spread_slot_obs
 from jaxcl.maddpg import (
     MADDPGConfig,
     MADDPGState,
@@ -103,10 +105,7 @@ from jaxcl.maddpg import (
     make_act,
     make_act_deterministic,
     make_update,
-    multiwalker_slot_obs,
-    spread_slot_obs,
 )
-from jaxcl.maddpg.slots import agent_mask as slot_agent_mask
 from jaxcl.runlog import RunLog, read_jsonl
 from jaxcl.tasks import MultiWalkerTask, SpreadTask, Task, get_task, load_suite
 

@@ -7,7 +7,8 @@
 * :func:`rollout` — ``K`` episodes of a policy (uniform random by default) → :class:`Trajectories`.
 * :func:`score_task` — the metric on a task's trajectories with its ``n_goals``/``local_ratio``.
 
-Pure-JAX Simple Spread lives beside them (imported on demand, not from here):
+Imported on demand, not from here: the entity-slot observation encoding that the JAX env emits
+and the learner reads, :mod:`jaxcl.envs.slots`, and pure-JAX Simple Spread,
 :mod:`jaxcl.envs.jax_spread` (the env, tasks as data) and :mod:`jaxcl.envs.jax_rollout` (random
 rollouts and scoring of a whole pool of spread tasks in one compiled program, returning the same
 :class:`Trajectories`).

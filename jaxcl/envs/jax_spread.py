@@ -8,7 +8,7 @@ record of arrays (presence masks, ``local_ratio``, ``max_cycles``), so changing 
 recompiles, and tasks can be ``vmap``-ed over.
 
 Shape legend: ``N = n_max`` agent slots, ``L = l_max`` landmark slots, ``O`` the slot observation
-size ``4 + 3·L + 3·(N − 1)`` (:func:`jaxcl.maddpg.slots.slot_obs_dim`), ``A = 5`` actions.
+size ``4 + 3·L + 3·(N − 1)`` (:func:`jaxcl.envs.slots.slot_obs_dim`), ``A = 5`` actions.
 
 **Same world as mpe2** (``mpe2._mpe_utils.core.World`` and ``simple_spread.Scenario``, checked by
 state-injection parity tests at 1e-4):
@@ -29,7 +29,7 @@ state-injection parity tests at 1e-4):
 * success: every present landmark has a present agent strictly closer than 0.1 after some step
   (:data:`jaxcl.envs.spread.CAPTURE_RADIUS`); sticky for the episode.
 
-**Observations** are the slot layout of :func:`jaxcl.maddpg.slots.spread_slot_obs` directly
+**Observations** are the slot layout of :func:`jaxcl.envs.slots.spread_slot_obs` directly
 (``[vel 2, pos 2, L × (present, dx, dy), (N − 1) × (present, dx, dy)]``; absent slots and rows of
 absent agents exactly zero), i.e. ``spread_slot_obs(mpe2_obs)`` of the same world.
 
@@ -61,7 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcl.maddpg.slots import slot_obs_dim
+from jaxcl.envs.slots import slot_obs_dim
 from jaxcl.tasks import SpreadTask
 
 #: mpe2 world constants (``World.__init__``, ``Scenario.make_world``, ``SimpleEnv._set_action``).

@@ -1,22 +1,16 @@
 """MADDPG with padded, masked agent slots (DESIGN.md §6).
 
-Modules: :mod:`~jaxcl.maddpg.config` (the frozen config), :mod:`~jaxcl.maddpg.slots` (fixed
-entity-slot observations), :mod:`~jaxcl.maddpg.networks` (stacked Flax actor / critic),
-:mod:`~jaxcl.maddpg.state` (training state), :mod:`~jaxcl.maddpg.update` (losses and the jitted
-update), :mod:`~jaxcl.maddpg.acting` (jitted action selection), :mod:`~jaxcl.maddpg.buffer`
-(host-side replay ring).
+Modules: :mod:`~jaxcl.maddpg.config` (the frozen config), :mod:`~jaxcl.maddpg.networks` (stacked
+Flax actor / critic), :mod:`~jaxcl.maddpg.state` (training state), :mod:`~jaxcl.maddpg.update`
+(losses and the jitted update), :mod:`~jaxcl.maddpg.acting` (jitted action selection),
+:mod:`~jaxcl.maddpg.buffer` (host-side replay ring). The entity-slot observations the learner reads
+are an encoding of the envs: :mod:`jaxcl.envs.slots`.
 """
 
 from jaxcl.maddpg.acting import make_act, make_act_deterministic
 from jaxcl.maddpg.buffer import Batch, ReplayBuffer
 from jaxcl.maddpg.config import MADDPGConfig
 from jaxcl.maddpg.networks import Actor, Critic, Networks, critic_input, make_networks
-from jaxcl.maddpg.slots import (
-    agent_mask,
-    multiwalker_slot_obs,
-    slot_obs_dim,
-    spread_slot_obs,
-)
 from jaxcl.maddpg.state import MADDPGState, init_state
 from jaxcl.maddpg.update import UpdateMetrics, make_losses, make_update, soft_update
 
@@ -29,7 +23,6 @@ __all__ = [
     "Networks",
     "ReplayBuffer",
     "UpdateMetrics",
-    "agent_mask",
     "critic_input",
     "init_state",
     "make_act",
@@ -37,8 +30,5 @@ __all__ = [
     "make_losses",
     "make_networks",
     "make_update",
-    "multiwalker_slot_obs",
-    "slot_obs_dim",
     "soft_update",
-    "spread_slot_obs",
 ]

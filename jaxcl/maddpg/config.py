@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from jaxcl.maddpg.slots import MULTIWALKER_OBS_DIM, slot_obs_dim
+from jaxcl.envs.slots import MULTIWALKER_OBS_DIM, slot_obs_dim
 
 #: Action bounds and sizes of the two families (FIELD-NOTES: mpe2 ``Box(0, 1, (5,))``,
 #: MultiWalker ``Box(-1, 1, (4,))``).
@@ -44,7 +44,7 @@ class MADDPGConfig:
     n_max: int
     """Agent slots ``N``: the largest agent count of any task this run will see."""
     obs_dim: int
-    """Per-agent slot observation size ``O`` (see :mod:`jaxcl.maddpg.slots`)."""
+    """Per-agent slot observation size ``O`` (see :mod:`jaxcl.envs.slots`)."""
     act_dim: int
     """Per-agent action size ``A``."""
     act_low: float = 0.0

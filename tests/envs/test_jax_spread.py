@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from jaxcl.envs.jax_spread import JaxSpread, SpreadState
+from jaxcl.envs.slots import spread_slot_obs
 from jaxcl.envs.spread import covered, parallel_env
-from jaxcl.maddpg.slots import spread_slot_obs
 from jaxcl.tasks import SpreadTask
 
 ATOL = 1e-4
@@ -114,7 +114,7 @@ def test_padding_follows_the_unpadded_program():
     acts_big[:, 2:] = 1.0  # absent slots' actions are ignored
     _, (o1, r1, d1, _) = _episode_scan(small)(s_small, jnp.asarray(acts[:, :2]))
     _, (o2, r2, d2, _) = _episode_scan(big)(s_big, jnp.asarray(acts_big))
-    lay_emb = __import__("jaxcl.maddpg.slots", fromlist=["x"]).spread_slot_embedding(2, 2, 4, 5)
+    lay_emb = __import__("jaxcl.envs.slots", fromlist=["x"]).spread_slot_embedding(2, 2, 4, 5)
     np.testing.assert_allclose(np.asarray(o2)[:, :2][..., lay_emb], np.asarray(o1), atol=1e-6)
     np.testing.assert_allclose(np.asarray(r2)[:, :2], np.asarray(r1), atol=1e-6)
     assert np.all(np.asarray(o2)[:, 2:] == 0) and np.all(np.asarray(r2)[:, 2:] == 0)

@@ -9,10 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxcl.envs.slots import spread_slot_embedding, spread_slot_obs
 from jaxcl.maddpg.buffer import Batch
 from jaxcl.maddpg.config import MADDPGConfig
 from jaxcl.maddpg.networks import make_networks
-from jaxcl.maddpg.slots import spread_slot_embedding, spread_slot_obs
 from jaxcl.maddpg.state import init_state
 from jaxcl.maddpg.update import make_losses, make_update, soft_update
 

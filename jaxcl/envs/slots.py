@@ -1,6 +1,8 @@
 """Fixed entity-slot observations, so a slot keeps its meaning across tasks (DESIGN.md §6).
 
-Host-side, pure NumPy, independent of the env adapters: functions take raw observation arrays.
+The observation encoding of the envs: :mod:`jaxcl.envs.jax_spread` emits this layout directly, and
+the learner (:mod:`jaxcl.maddpg`) and the training loops read it. Host-side, pure NumPy,
+independent of the env adapters: functions take raw observation arrays.
 
 Shape legend:
     N: real agents of the task; ``n_max`` agent slots of the run (``N <= n_max``).
@@ -28,7 +30,7 @@ layout is the identity, padded with zero rows up to ``n_max``; rows of removed w
 
 Example:
     >>> import numpy as np
-    >>> from jaxcl.maddpg.slots import slot_obs_dim, spread_slot_obs
+    >>> from jaxcl.envs.slots import slot_obs_dim, spread_slot_obs
     >>> slot_obs_dim(n_max=3, l_max=3)
     19
     >>> raw = np.zeros((2, 4 + 2 * 2 + 4 * 1), np.float32)  # N = 2 agents, M = 2 landmarks

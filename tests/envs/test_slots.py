@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from mpe2 import simple_spread_v4
 
-from jaxcl.maddpg.slots import (
+from jaxcl.envs.slots import (
     SpreadSlotLayout,
     agent_mask,
     multiwalker_slot_obs,
