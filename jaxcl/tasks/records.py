@@ -10,7 +10,9 @@ MultiWalker). Every task exposes the three numbers the metric needs:
   else 1.0).
 
 Records validate themselves on construction and raise ``ValueError`` whose message starts with the
-offending key (``"<key>: ..."``) so the suite loader can prefix the file and the task.
+offending key (``"<key>: ..."``) so the suite loader can prefix the file and the task. Sizes have
+documented upper bounds (:data:`LIMITS`), so a typo such as ``max_cycles = 100000000`` is refused
+up front instead of allocating gigabytes of trajectory.
 """
 
 from __future__ import annotations
@@ -24,6 +26,17 @@ from typing import Any, ClassVar
 _MW_STARTPAD, _MW_WALKER_SEPARATION, _MW_GRASS = 20, 10, 10
 
 
+#: Upper bounds of the size fields, per family (inclusive). Spread: the metric's pair loop and the
+#: JAX env's padded slots are sized for tens of entities; MultiWalker: PettingZoo's formation code
+#: handles tens of walkers, and 10 000 terrain steps is 50x the standard course. ``max_cycles``:
+#: 10 000 steps is 400x spread's 25 and 20x MultiWalker's 500; one 100-episode trajectory batch
+#: of that length at 40 agents is 320 MB of positions.
+LIMITS: dict[str, dict[str, int]] = {
+    "spread": {"n_agents": 32, "n_landmarks": 32, "max_cycles": 10_000},
+    "multiwalker": {"n_walkers": 40, "terrain_length": 10_000, "max_cycles": 10_000},
+}
+
+
 def min_terrain_length(n_walkers: int) -> int:
     """Shortest ``terrain_length`` (in terrain steps) accepted for ``n_walkers`` walkers.
 
@@ -34,11 +47,13 @@ def min_terrain_length(n_walkers: int) -> int:
     return _MW_STARTPAD + _MW_WALKER_SEPARATION * n_walkers + _MW_GRASS
 
 
-def _check_int(key: str, value: Any, lo: int) -> int:
+def _check_int(key: str, value: Any, lo: int, hi: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{key}: expected an integer, got {type(value).__name__} {value!r}")
     if value < lo:
         raise ValueError(f"{key}: must be >= {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise ValueError(f"{key}: must be <= {hi}, got {value}")
     return value
 
 
@@ -73,11 +88,12 @@ class SpreadTask:
 
     Attributes:
         name: unique task name within a suite.
-        n_agents: agents ``N`` (>= 1).
-        n_landmarks: landmarks ``M`` (>= 1), the goals; ``M != N`` is allowed.
+        n_agents: agents ``N`` (1 to 32).
+        n_landmarks: landmarks ``M`` (1 to 32), the goals; ``M != N`` is allowed.
         local_ratio: λ ∈ [0, 1], weight of the local (collision) reward; the global
             (coverage) reward gets ``1 − λ``.
-        max_cycles: episode length in environment steps (>= 1); reaching it is a truncation.
+        max_cycles: episode length in environment steps (1 to 10 000); reaching it is a
+            truncation.
     """
 
     family: ClassVar[str] = "spread"
@@ -90,12 +106,13 @@ class SpreadTask:
 
     def __post_init__(self) -> None:
         _check_name(self.name)
-        _check_int("n_agents", self.n_agents, 1)
-        _check_int("n_landmarks", self.n_landmarks, 1)
+        hi = LIMITS[self.family]
+        _check_int("n_agents", self.n_agents, 1, hi["n_agents"])
+        _check_int("n_landmarks", self.n_landmarks, 1, hi["n_landmarks"])
         object.__setattr__(
             self, "local_ratio", _check_float("local_ratio", self.local_ratio, 0.0, 1.0)
         )
-        _check_int("max_cycles", self.max_cycles, 1)
+        _check_int("max_cycles", self.max_cycles, 1, hi["max_cycles"])
 
     @property
     def n_goals(self) -> int:
@@ -113,13 +130,14 @@ class MultiWalkerTask:
 
     Attributes:
         name: unique task name within a suite.
-        n_walkers: walkers ``N`` (>= 2) carrying one package.
+        n_walkers: walkers ``N`` (2 to 40) carrying one package.
         position_noise: std of the noise on observed neighbour/package positions (>= 0).
         angle_noise: std of the noise on the observed package angle (>= 0).
         shared_reward: every walker gets the mean reward (λ = 0) instead of its own (λ = 1).
-        terrain_length: terrain length in terrain steps, an integer ``>=``
-            :func:`min_terrain_length` (``n_walkers``).
-        max_cycles: episode length in environment steps (>= 1); reaching it is a truncation.
+        terrain_length: terrain length in terrain steps, an integer from
+            :func:`min_terrain_length` (``n_walkers``) to 10 000.
+        max_cycles: episode length in environment steps (1 to 10 000); reaching it is a
+            truncation.
         forward_reward: reward per unit of package forward motion (scaled by the env).
         terminate_reward: reward to every walker when the episode fails (package or walker fall).
         fall_reward: reward to a walker when it falls.
@@ -144,15 +162,21 @@ class MultiWalkerTask:
 
     def __post_init__(self) -> None:
         _check_name(self.name)
-        _check_int("n_walkers", self.n_walkers, 2)
+        hi = LIMITS[self.family]
+        _check_int("n_walkers", self.n_walkers, 2, hi["n_walkers"])
         for key in ("position_noise", "angle_noise"):
             object.__setattr__(self, key, _check_float(key, getattr(self, key), 0.0))
         for key in ("forward_reward", "terminate_reward", "fall_reward"):
             object.__setattr__(self, key, _check_float(key, getattr(self, key)))
         for key in ("shared_reward", "terminate_on_fall", "remove_on_fall"):
             _check_bool(key, getattr(self, key))
-        _check_int("terrain_length", self.terrain_length, min_terrain_length(self.n_walkers))
-        _check_int("max_cycles", self.max_cycles, 1)
+        _check_int(
+            "terrain_length",
+            self.terrain_length,
+            min_terrain_length(self.n_walkers),
+            hi["terrain_length"],
+        )
+        _check_int("max_cycles", self.max_cycles, 1, hi["max_cycles"])
 
     @property
     def n_agents(self) -> int:

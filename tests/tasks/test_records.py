@@ -65,6 +65,28 @@ def test_invalid_values_name_the_key(cls, kwargs, key):
         cls("t", **kwargs)
 
 
+@pytest.mark.parametrize(
+    ("cls", "key", "limit"),
+    [
+        (SpreadTask, "n_agents", 32),
+        (SpreadTask, "n_landmarks", 32),
+        (SpreadTask, "max_cycles", 10_000),
+        (MultiWalkerTask, "n_walkers", 40),
+        (MultiWalkerTask, "terrain_length", 10_000),
+        (MultiWalkerTask, "max_cycles", 10_000),
+    ],
+)
+def test_size_fields_have_documented_upper_bounds(cls, key, limit):
+    from jaxcl.tasks.records import LIMITS
+
+    assert LIMITS[cls.family][key] == limit
+    kwargs = {"terrain_length": 10_000} if key == "n_walkers" else {}
+    cls("t", **{**kwargs, key: limit})  # the bound itself is accepted
+    for bad in (limit + 1, 99999999999999999):
+        with pytest.raises(ValueError, match=rf"^{key}: must be <= {limit}, got {bad}$"):
+            cls("t", **{**kwargs, key: bad})
+
+
 def test_empty_name_rejected():
     with pytest.raises(ValueError, match="^name: "):
         SpreadTask("")

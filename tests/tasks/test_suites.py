@@ -190,3 +190,13 @@ def test_suite_file_errors_name_file_task_and_key(tmp_path, case):
     assert message.startswith(str(path))
     for fragment in fragments:
         assert fragment in message, (fragment, message)
+
+
+def test_suite_with_an_absurd_size_is_refused_before_any_allocation(tmp_path):
+    # Reliability row 9: n_landmarks = 99999999999999999 / max_cycles = 100000000 used to reach
+    # the env (MemoryError, gigabytes); now the loader refuses it naming file, task and key.
+    for key, value in (("n_landmarks", 99999999999999999), ("max_cycles", 100000000)):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(f'family = "spread"\n[[tasks]]\nname = "big"\n{key} = {value}\n')
+        with pytest.raises(ValueError, match=rf"{path.name}: task 'big': key '{key}': must be <= "):
+            load_suite(path)
