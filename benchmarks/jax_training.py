@@ -35,10 +35,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from jaxcl.jax_train import JaxTrainer, clear_program_cache, same_seed_group
 from jaxcl.maddpg import Batch, MADDPGConfig, init_state, make_update
 from jaxcl.metadata import run_metadata
-from jaxcl.train import TrainConfig
+from jaxcl.training import JaxTrainer, TrainConfig, clear_program_cache, same_seed_group
 
 TASK = "spread-n3-m3-lr0.5"
 

@@ -4,7 +4,7 @@ Usage:
     python benchmarks/maddpg_learning.py --task spread-n2-m2-lr0.5 --seeds 0 1 --env-steps 40000 \
         --out experiments/results/maddpg_sanity/maddpg_learning_n2m2.json
 
-Trains with :func:`jaxcl.train.train` (paper hyper-parameters, the default update schedule: one
+Trains with :func:`jaxcl.training.train` (paper hyper-parameters, the default update schedule: one
 update of batch 64 per env step after 1 000 stored transitions; nothing tuned) on a built-in
 ``spread-curriculum`` task (25-step episodes, local_ratio 0.5), evaluating the deterministic policy
 every ``--eval-every`` episodes on ``--eval-episodes`` episodes. The reference policies are run in
@@ -32,9 +32,15 @@ import numpy as np
 
 from jaxcl.envs import make_env
 from jaxcl.metadata import run_metadata
-from jaxcl.runlog import read_jsonl
 from jaxcl.tasks import get_task
-from jaxcl.train import TrainConfig, eval_seeds, run_episode, summarize_episodes, train
+from jaxcl.training import (
+    TrainConfig,
+    eval_seeds,
+    read_jsonl,
+    run_episode,
+    summarize_episodes,
+    train,
+)
 
 SUITE = "spread-curriculum"
 

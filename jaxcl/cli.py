@@ -1,9 +1,11 @@
-"""The ``jaxcl`` command.
+"""The ``jaxcl`` command: parses the flags and dispatches to the library; nothing else.
 
 Each subcommand is a frozen dataclass (fields = flags, field docstrings = ``--help``, read by
 tyro, as in CleanRL) with a ``run() -> int`` method. Errors a user can fix (bad file, bad value,
 unknown task) are raised as ``ValueError``/``OSError`` by the library and printed here as one line
-on stderr with a non-zero exit, never as a traceback.
+on stderr with a non-zero exit, never as a traceback. The work and the text each command prints
+live with their owners: :mod:`jaxcl.score`, :mod:`jaxcl.validation`, :mod:`jaxcl.reproduce`,
+:mod:`jaxcl.training` and :mod:`jaxcl.compare`.
 """
 
 from __future__ import annotations
@@ -14,48 +16,21 @@ import sys
 from pathlib import Path
 from typing import Annotated, Literal
 
-import numpy as np
 import tyro
 
 #: Exit status for errors the user can fix (bad input, missing file).
 EXIT_USER_ERROR = 2
 
-_COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
-
-
-def _print_table(header: list[str], rows: list[list[str]], out=None) -> None:
-    """Prints a plain aligned text table (to stdout by default)."""
-    out = sys.stdout if out is None else out
-    widths = [
-        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
-    ]
-    line = "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))
-    print(line, file=out)
-    print("  ".join("-" * w for w in widths), file=out)
-    for r in rows:
-        print("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)), file=out)
-
-
-def load_trajectory_file(path: Path) -> dict[str, np.ndarray]:
-    """Reads a ``.npz`` of recorded trajectories for :class:`Score`.
-
-    The file holds ``positions [B, T, N, D]`` and optionally ``alive [B, T, N]`` (bool),
-    ``n_goals`` and ``local_ratio`` (scalars or ``[B]``).
-
-    Raises:
-        ValueError: the file is missing, unreadable, or lacks ``positions``.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except Exception as err:  # zipfile/pickle/format errors all mean "not a readable npz"
-        raise ValueError(f"{path}: not a readable .npz file ({err})") from err
-    if "positions" not in arrays:
-        raise ValueError(f"{path}: missing key 'positions' (found: {sorted(arrays) or 'none'})")
-    return arrays
+#: ``jaxcl train`` flags that override a MADDPGConfig field (None = the preset's value).
+_MADDPG_FLAGS = (
+    "hidden",
+    "batch_size",
+    "buffer_size",
+    "learning_starts",
+    "update_every",
+    "actor_lr",
+    "critic_lr",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,124 +66,24 @@ class Score:
     """Also write per-episode scores to this CSV file."""
 
     def run(self) -> int:
+        from jaxcl import score
+        from jaxcl.tables import write_csv
+
         if (self.traj is None) == (self.suite is None):
             raise ValueError("score: give either a trajectory file or --suite (not both)")
+        metric = dict(theta=self.theta, alpha=self.alpha, weights=self.weights)
         if self.suite is not None:
-            return self._score_suite(self.suite)
-        return self._score_file(self.traj)
-
-    def _score_suite(self, suite_name: str) -> int:
-        from jaxcl.tasks import load_suite
-        from jaxcl.validation.runner import score_tasks
-
-        suite = load_suite(suite_name)
-        records = score_tasks(
-            suite.tasks,
-            self.episodes,
-            self.seed,
-            backend=self.backend,
-            theta=self.theta,
-            alpha=self.alpha,
-            weights=self.weights,
-        )
-        used = "+".join(sorted({r["backend"] for r in records}))
-        records.sort(key=lambda r: r["combined"]["mean"])
-        keys = ("name", "family", "n_agents", *_COMPONENTS, "random_return", "random_success")
-        tasks = [{k: r[k] for k in keys} for r in records]
-        if self.csv is not None:
-            header = ["name", "family", "n_agents"]
-            for k in _COMPONENTS:
-                header += [f"{k}_mean", f"{k}_std"]
-            header += ["random_return", "random_success"]
-            rows = [
-                [t["name"], t["family"], t["n_agents"]]
-                + [v for k in _COMPONENTS for v in (t[k]["mean"], t[k]["std"])]
-                + [t["random_return"], t["random_success"]]
-                for t in tasks
-            ]
-            _write_csv(self.csv, header, rows)
-        if self.json:
-            print(
-                json.dumps(
-                    {
-                        "suite": suite.name,
-                        "episodes": self.episodes,
-                        "seed": self.seed,
-                        "backend": used,
-                        "tasks": tasks,
-                    }
-                )
+            result = score.score_suite(
+                self.suite, self.episodes, self.seed, backend=self.backend, **metric
             )
-            return 0
-
-        def pm(d):
-            return f"{d['mean']:.3f}±{d['std']:.3f}"
-
-        rows = [
-            [t["name"], t["family"], str(t["n_agents"])]
-            + [pm(t[k]) for k in _COMPONENTS]
-            + [f"{t['random_return']:.2f}", f"{t['random_success']:.2f}"]
-            for t in tasks
-        ]
-        print(
-            f"suite {suite.name}: {self.episodes} random episodes per task, seed {self.seed}, "
-            f"backend {used}"
-        )
-        _print_table(["task", "family", "N", "H", "I", "O", "C", "return", "success"], rows)
-        return 0
-
-    def _score_file(self, path: Path) -> int:
-        from jaxcl.metrics import coordination_complexity
-
-        data = load_trajectory_file(path)
-        n_goals = self.n_goals if self.n_goals is not None else data.get("n_goals")
-        local_ratio = self.local_ratio if self.local_ratio is not None else data.get("local_ratio")
-        if n_goals is None:
-            raise ValueError(f"{path}: no 'n_goals' in the file; pass --n-goals")
-        if local_ratio is None:
-            raise ValueError(f"{path}: no 'local_ratio' in the file; pass --local-ratio")
-        scores = coordination_complexity(
-            data["positions"],
-            data.get("alive"),
-            n_goals=n_goals,
-            local_ratio=local_ratio,
-            theta=self.theta,
-            alpha=self.alpha,
-            weights=self.weights,
-        )
-        per_ep = {
-            k: np.asarray(v, dtype=np.float64) for k, v in zip(_COMPONENTS, scores, strict=True)
-        }
-        n_ep = per_ep["combined"].shape[0]
-        episodes = [{k: float(per_ep[k][b]) for k in _COMPONENTS} for b in range(n_ep)]
-        mean = {k: float(per_ep[k].mean()) for k in _COMPONENTS}
-        if self.csv is not None:
-            _write_csv(
-                self.csv,
-                ["episode", *_COMPONENTS],
-                [[b, *e.values()] for b, e in enumerate(episodes)],
-            )
-        if self.json:
-            print(json.dumps({"episodes": episodes, "mean": mean}))
+            table, text = score.suite_csv(result), score.suite_text(result)
         else:
-            rows = [[str(b)] + [f"{e[k]:.4f}" for k in _COMPONENTS] for b, e in enumerate(episodes)]
-            rows.append(["mean"] + [f"{mean[k]:.4f}" for k in _COMPONENTS])
-            _print_table(["episode", "H", "I", "O", "C"], rows)
+            result = score.score_file(self.traj, self.n_goals, self.local_ratio, **metric)
+            table, text = score.file_csv(result), score.file_text(result)
+        if self.csv is not None:
+            write_csv(self.csv, *table)
+        print(json.dumps(result) if self.json else text)
         return 0
-
-
-def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
-    import csv
-
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(header)
-            writer.writerows(rows)
-    except OSError as err:
-        raise ValueError(f"{path}: cannot write CSV ({err.strerror or err})") from err
 
 
 @dataclasses.dataclass(frozen=True)
@@ -236,6 +111,7 @@ class Validate:
     pettingzoo = the real PettingZoo envs. MultiWalker always runs on PettingZoo."""
 
     def run(self) -> int:
+        from jaxcl.validation.report import validation_text
         from jaxcl.validation.runner import validate_suite
 
         results = validate_suite(
@@ -248,22 +124,8 @@ class Validate:
             n_permutations=self.permutations,
             n_boot=self.bootstrap,
         )
-        for family, res in results.items():
-            print(
-                f"{res['suite']} ({family}), {res['episodes']} episodes, seed {res['seed']}, "
-                f"backend {res['backend']}"
-            )
-            rows = [
-                [
-                    r["metric"],
-                    _fmt(r["rho"]),
-                    _fmt(r["p_value"], 4),
-                    f"[{_fmt(r['ci95'][0])}, {_fmt(r['ci95'][1])}]",
-                ]
-                for r in res["rows"]
-            ]
-            rows.append(["held-out (LOO)", _fmt(res["heldout"]["rho"]), "", ""])
-            _print_table(["metric", "rho", "p", "95% CI"], rows)
+        for res in results.values():
+            print(validation_text(res))
         print(f"wrote {self.out}")
         return 0
 
@@ -347,22 +209,12 @@ class Train:
     host loop on the real mpe2 env. MultiWalker always uses the host loop."""
 
     def config(self):
-        from jaxcl.train import TrainConfig
+        from jaxcl.training import TrainConfig
 
-        names = (
-            "hidden",
-            "batch_size",
-            "buffer_size",
-            "learning_starts",
-            "update_every",
-            "actor_lr",
-            "critic_lr",
-        )
-        over = {k: getattr(self, k) for k in names if getattr(self, k) is not None}
-        return TrainConfig(
-            tasks=(self.task,),
+        return TrainConfig.one_task(
+            self.task,
+            maddpg={k: getattr(self, k) for k in _MADDPG_FLAGS},
             suite=self.suite,
-            strategy="target",
             episodes=self.episodes,
             env_steps=self.env_steps,
             seed=self.seed,
@@ -374,45 +226,24 @@ class Train:
             wandb=self.wandb,
             n_max=self.n_max,
             l_max=self.l_max,
-            maddpg=over,
             backend=self.backend,
         )
 
     def run(self) -> int:
-        from jaxcl.train import TrainingDiverged, train
+        from jaxcl.training import TrainingDiverged, summary_text, train
 
         try:
             s = train(self.config(), resume=self.resume)
         except TrainingDiverged as err:
             print(f"jaxcl: error: {err}", file=sys.stderr)
             return 3
-        ev = s["final_eval"] or {}
-        print(
-            f"{self.task}: {s['episodes']} episodes, {s['env_steps']} env steps, "
-            f"{s['updates']} updates in {s['segment_wall_s']:.1f} s"
-            + (f" (resumed from checkpoint {s['resumed_from']})" if s["resumed_from"] else "")
-        )
-        if ev:
-            disp = ev.get("package_displacement")
-            print(
-                f"eval after {ev['episodes_done']} episodes: return {ev['return_mean']:.3f} "
-                f"± {ev['return_std']:.3f}, success {ev['success_rate']:.2f}"
-                + (f", package displacement {disp:.2f}" if disp is not None else "")
-            )
-        print(
-            f"checkpoint {s['checkpoint_step']} in {self.out / 'checkpoints'}; "
-            f"metrics in {self.out / 'metrics.jsonl'}"
-        )
+        print(summary_text(self.task, s, self.out))
         if s["stopped"]:
             import signal
 
             print(f"stopped by {s['stopped']}; continue with --resume", file=sys.stderr)
             return 128 + int(getattr(signal, s["stopped"]))
         return 0
-
-
-def _fmt(v, digits: int = 3) -> str:
-    return "nan" if v is None or v != v else f"{v:.{digits}f}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -456,7 +287,7 @@ class Curriculum:
     PettingZoo."""
 
     def run(self) -> int:
-        from jaxcl.compare import ComparisonConfig, run_comparison
+        from jaxcl.compare import ComparisonConfig, comparison_text, run_comparison
         from jaxcl.curriculum import SchedulerConfig
 
         try:
@@ -484,26 +315,7 @@ class Curriculum:
                 backend=self.backend,
             )
         )
-        agg = summary["aggregate"]
-
-        def ci(d):
-            if d["mean"] is None:
-                return "n/a"
-            lo, hi = d["ci95"]
-            return f"{d['mean']:.3f}" + ("" if lo is None else f" [{lo:.3f}, {hi:.3f}]")
-
-        print(f"backend {summary['backend']}")
-        print(f"{summary['pool']} / {summary['strategy']}: order {' -> '.join(summary['order'])}")
-        rows = [
-            ["final target return", ci(agg["final_return"])],
-            ["final target success", ci(agg["final_success"])],
-            ["completion rate", ci(agg["completion_rate"])],
-            ["seeds reaching threshold", f"{agg['reached_threshold']}/{agg['seeds']}"],
-            ["stability (std of final return)", _fmt(agg["final_return"]["std"])],
-        ]
-        if agg["final_displacement"]["mean"] is not None:
-            rows.insert(2, ["final package displacement", ci(agg["final_displacement"])])
-        _print_table(["measure", "mean [95% CI] over seeds"], rows)
+        print(comparison_text(summary))
         print(f"wrote {self.out / 'summary.json'}")
         return 0
 

@@ -1,7 +1,7 @@
 """Curriculum comparison (DESIGN.md §5, the paper's Tables II–III): one strategy, several seeds.
 
 :func:`run_comparison` scores the pool (random-policy rollouts + metric, so the orderings have
-their ``C``), trains one MADDPG run per seed through :func:`jaxcl.train.train` with the same
+their ``C``), trains one MADDPG run per seed through :func:`jaxcl.training.train` with the same
 environment-step budget, MADDPG config and scheduler for every strategy, evaluates on the target
 and on every pool task, and writes ``DIR/summary.json``:
 
@@ -13,6 +13,9 @@ and on every pool task, and writes ``DIR/summary.json``:
   and the advance events;
 * aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a Student-t
   95 % CI of each number.
+
+:func:`comparison_markdown` and :func:`comparison_text` lay the aggregates out as a markdown table
+(several strategies) and as the console table of ``jaxcl curriculum`` (one strategy).
 
 This module imports training and environments; :mod:`jaxcl.curriculum` itself stays free of both.
 """
@@ -33,9 +36,9 @@ import numpy as np
 
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
-from jaxcl.runlog import read_jsonl
+from jaxcl.tables import fmt_number, format_table
 from jaxcl.tasks import load_suite
-from jaxcl.train import TrainConfig, train, uses_jax
+from jaxcl.training import TrainConfig, read_jsonl, train, train_group, uses_jax
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
 
 #: Two-sided 95 % Student-t critical values t_{0.975, df} for df = 1..30 (beyond: 1.96).
@@ -80,7 +83,7 @@ class ComparisonConfig:
     """Resume each seed's run from its newest checkpoint."""
     backend: str = "jax"
     """``jax``: a spread pool's seeds train together in one jitted program
-    (:func:`jaxcl.jax_train.train_group`, checkpoints in ``out/checkpoints``; ``jobs`` is then
+    (:func:`jaxcl.training.train_group`, checkpoints in ``out/checkpoints``; ``jobs`` is then
     unused) and the pool is scored on the JAX env; ``pettingzoo``: one host-loop run per seed on
     the real PettingZoo envs. MultiWalker pools always use the PettingZoo path."""
 
@@ -156,8 +159,6 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
     ]
     on_jax = uses_jax(configs[0])
     if on_jax:
-        from jaxcl.jax_train import train_group
-
         results = train_group(configs, group_dir=cfg.out, resume=cfg.resume)
     elif cfg.jobs == 1:
         results = [_train_one(c, cfg.resume) for c in configs]
@@ -362,3 +363,31 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
             row.insert(3, cell(a["final_displacement"]))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def comparison_text(summary: Mapping) -> str:
+    """The console form of one strategy's :func:`run_comparison` result (what ``jaxcl curriculum``
+    prints): the backend, the order, and a table of the aggregates (mean [95 % CI] over seeds)."""
+    agg = summary["aggregate"]
+
+    def ci(d):
+        if d["mean"] is None:
+            return "n/a"
+        lo, hi = d["ci95"]
+        return f"{d['mean']:.3f}" + ("" if lo is None else f" [{lo:.3f}, {hi:.3f}]")
+
+    rows = [
+        ["final target return", ci(agg["final_return"])],
+        ["final target success", ci(agg["final_success"])],
+        ["completion rate", ci(agg["completion_rate"])],
+        ["seeds reaching threshold", f"{agg['reached_threshold']}/{agg['seeds']}"],
+        ["stability (std of final return)", fmt_number(agg["final_return"]["std"])],
+    ]
+    if agg["final_displacement"]["mean"] is not None:
+        rows.insert(2, ["final package displacement", ci(agg["final_displacement"])])
+    lines = [
+        f"backend {summary['backend']}",
+        f"{summary['pool']} / {summary['strategy']}: order {' -> '.join(summary['order'])}",
+        format_table(["measure", "mean [95% CI] over seeds"], rows),
+    ]
+    return "\n".join(lines)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcl.compare import mean_ci
-from jaxcl.runlog import read_jsonl
+from jaxcl.training.runlog import read_jsonl
 
 #: Points of the common env-step grid the seeds' curves are interpolated onto.
 GRID_POINTS = 25

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from jaxcl.cli import main
-from jaxcl.runlog import read_jsonl
+from jaxcl.training import read_jsonl
 
 POOL = """
 name = "two"

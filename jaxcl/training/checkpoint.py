@@ -7,7 +7,7 @@ completed when it was written)::
     checkpoints/<step>/buffer/    StandardSave: the replay buffer's arrays (ReplayBuffer.state_dict
                                   minus its ints)
     checkpoints/<step>/meta/      JsonSave: counters, buffer ptr/size/capacity, NumPy generator
-                                  state, scheduler state, the run's config (see jaxcl.train)
+                                  state, scheduler state, the run's config (jaxcl.training.host)
 
 orbax writes ``<step>.orbax-checkpoint-tmp`` and renames it, so a killed save leaves the previous
 step intact. It does **not** validate a step's contents: an empty or damaged ``<step>/`` folder is

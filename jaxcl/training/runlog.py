@@ -1,11 +1,36 @@
 """The run log: ``DIR/metrics.jsonl`` (always) and, optionally, Weights & Biases.
 
 Every record is one JSON object per line, flushed as it is written, so a killed run keeps
-everything it logged. ``wandb`` is an optional extra (``pip install jaxcl[wandb]``) and imported
-lazily; when it is missing, when there is no API key (then ``WANDB_MODE=offline`` is set and a
-local offline run is written), or when ``wandb.init`` fails or times out, the log warns **once**
-and carries on with the JSONL file alone. The init timeout is short (:data:`WANDB_INIT_TIMEOUT_S`),
-so a missing network never hangs a training run.
+everything it logged.
+
+``wandb`` is an optional extra (``pip install jaxcl[wandb]``) and imported lazily; when it is
+missing, when there is no API key (then ``WANDB_MODE=offline`` is set and a local offline run is
+written), or when ``wandb.init`` fails or times out, the log warns **once** and carries on with the
+JSONL file alone. The init timeout is short (:data:`WANDB_INIT_TIMEOUT_S`), so a missing network
+never hangs a training run.
+
+Both loops (:mod:`jaxcl.training.host`, :mod:`jaxcl.training.jitted`) write the same records.
+
+``DIR/metrics.jsonl`` schema — one object per line, flushed as written; every record has
+``"type"`` and ``"env_steps"`` (env steps so far):
+
+* ``episode``: ``episode`` (0-based index), ``task``, ``length``, ``return_mean`` (mean over the
+  task's agents of their undiscounted returns), ``returns`` (per agent), ``success``,
+  ``package_displacement`` (MultiWalker; ``null`` for spread), ``noise_std`` (at the episode's
+  first step), ``updates`` (total so far), ``wall_s``.
+* ``update``: ``episode``, ``n`` (updates in that episode), ``update_step`` (total), and the
+  episode means of ``critic_loss``, ``actor_loss``, ``q_mean``, ``target_mean``,
+  ``critic_grad_norm``, ``actor_grad_norm``.
+* ``eval``: ``episodes_done`` (= the eval index), ``task``, ``target`` (bool), ``episodes``,
+  ``return_mean``, ``return_std`` (over episodes of the per-agent mean), ``success_rate``,
+  ``package_displacement`` (mean; ``null`` for spread), ``length_mean``.
+* ``advance``: the scheduler's :class:`~jaxcl.curriculum.Event` fields (``reason``,
+  ``from_task``, ``to_task``, ``episode``, ``task_episodes``, ``success_rate``).
+* ``resume``: ``step`` (checkpoint restored), ``skipped`` (unreadable newer steps).
+* ``stop``: ``reason`` (``"nonfinite"``), ``update``, ``episode``, ``message``.
+
+On resume the file is rewritten (atomically) with the records that precede the restored
+checkpoint (:func:`precedes_checkpoint`), so it reads like the log of an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -14,7 +39,7 @@ import json
 import math
 import os
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -46,6 +71,16 @@ def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue
     return records
+
+
+def precedes_checkpoint(rec: Mapping[str, Any], episodes_done: int) -> bool:
+    """Whether a metrics record precedes a checkpoint taken after ``episodes_done`` episodes."""
+    kind = rec.get("type")
+    if kind == "eval":
+        return int(rec.get("episodes_done", math.inf)) <= episodes_done
+    if kind in ("episode", "update", "advance"):
+        return int(rec.get("episode", math.inf)) < episodes_done
+    return kind == "resume" and int(rec.get("step", math.inf)) <= episodes_done
 
 
 class RunLog:

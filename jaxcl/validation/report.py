@@ -3,7 +3,8 @@
 * :func:`validate_table` turns per-task records (as ``jaxcl score --json`` prints them) into the
   rows of Table I plus the leave-one-out block.
 * :func:`write_validation_outputs` writes ``validation.json``, ``validation.md`` and
-  ``validation.png`` for one suite.
+  ``validation.png`` for one suite; :func:`validation_text` is the console table of
+  ``jaxcl validate``.
 
 No environment code here: the records are plain dicts.
 """
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcl.tables import fmt_number, format_table
 from jaxcl.validation.difficulty import empirical_difficulty
 from jaxcl.validation.fit import leave_one_out
 from jaxcl.validation.stats import rank_correlation
@@ -323,3 +325,27 @@ def write_validation_outputs(out_dir, result: Mapping) -> dict[str, Path]:
     paths["md"].write_text(_markdown(clean))
     _plot(clean, paths["png"])
     return paths
+
+
+def validation_text(result: Mapping) -> str:
+    """A heading line and the text table of one family's result (rho, p, 95 % CI, held-out rho).
+
+    Args:
+        result: one family's entry of :func:`jaxcl.validation.runner.validate_suite` (keys
+            ``suite``, ``family``, ``episodes``, ``seed``, ``backend``, ``rows``, ``heldout``).
+    """
+    heading = (
+        f"{result['suite']} ({result['family']}), {result['episodes']} episodes, "
+        f"seed {result['seed']}, backend {result['backend']}"
+    )
+    rows = [
+        [
+            r["metric"],
+            fmt_number(r["rho"]),
+            fmt_number(r["p_value"], 4),
+            f"[{fmt_number(r['ci95'][0])}, {fmt_number(r['ci95'][1])}]",
+        ]
+        for r in result["rows"]
+    ]
+    rows.append(["held-out (LOO)", fmt_number(result["heldout"]["rho"]), "", ""])
+    return heading + "\n" + format_table(["metric", "rho", "p", "95% CI"], rows)

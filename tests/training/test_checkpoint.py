@@ -5,10 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxcl.train as train_mod
-from jaxcl.checkpoint import CheckpointStore
-from jaxcl.runlog import read_jsonl
-from jaxcl.train import Trainer, TrainingDiverged, train
+import jaxcl.training.host_jit as host_jit
+from jaxcl.training import CheckpointStore, Trainer, TrainingDiverged, read_jsonl, train
 
 from .helpers import tiny_config
 
@@ -95,7 +93,7 @@ def test_refuses_other_runs_and_missing_checkpoints(tmp_path):
 
 
 def test_nonfinite_update_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
-    real = train_mod.make_update
+    real = host_jit.make_update
 
     def poisoned(config, **kw):
         update = real(config, **kw)
@@ -109,7 +107,7 @@ def test_nonfinite_update_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypa
 
         return update_with_nan
 
-    monkeypatch.setattr(train_mod, "make_update", poisoned)
+    monkeypatch.setattr(host_jit, "make_update", poisoned)
     out = tmp_path / "run"
     # Updates 0-4 in episode 1, then 10 per episode: index 30 falls in episode 4 (0-based).
     with pytest.raises(TrainingDiverged, match="update step 30 .episode 4") as err:

@@ -7,8 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from jaxcl.runlog import read_jsonl
-from jaxcl.train import TrainConfig, Trainer, eval_seeds, noise_std_jnp, train
+from jaxcl.training import TrainConfig, Trainer, eval_seeds, noise_std_jnp, read_jsonl, train
 
 from .helpers import tiny_config
 

@@ -11,9 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxcl.checkpoint import CheckpointStore
-from jaxcl.runlog import read_jsonl
-from jaxcl.train import Trainer
+from jaxcl.training import CheckpointStore, Trainer, read_jsonl
 
 from .helpers import tiny_cli_args, tiny_config
 

@@ -5,7 +5,7 @@ import types
 
 import pytest
 
-from jaxcl.runlog import RunLog, read_jsonl
+from jaxcl.training.runlog import RunLog, read_jsonl
 
 
 def _fake_wandb(init):

@@ -14,12 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxcl.jax_train as jt
-from jaxcl.checkpoint import CheckpointStore
+import jaxcl.training.jitted as jt
+import jaxcl.training.program as program
 from jaxcl.curriculum import CurriculumScheduler, SchedulerConfig
 from jaxcl.curriculum import jax_scheduler as js
-from jaxcl.runlog import read_jsonl
-from jaxcl.train import TrainingDiverged, train, uses_jax
+from jaxcl.training import CheckpointStore, TrainingDiverged, read_jsonl, train, uses_jax
 
 from .helpers import tiny_config
 
@@ -247,7 +246,7 @@ def test_refuses_to_overwrite_a_host_run_or_another_config(tmp_path):
 
 
 def test_configs_saved_before_the_backend_field_still_resume():
-    from jaxcl.train import config_differences
+    from jaxcl.training import config_differences
 
     cfg = tiny_config("x")  # backend="pettingzoo"
     saved = cfg.to_json()
@@ -264,7 +263,7 @@ def test_resume_refuses_another_config(tmp_path):
 
 
 def test_nonfinite_update_stops_before_saving(tmp_path, monkeypatch):
-    real = jt.make_update
+    real = program.make_update
 
     def poisoned(config, networks=None, **kw):
         update = real(config, networks, **kw)
@@ -276,7 +275,7 @@ def test_nonfinite_update_stops_before_saving(tmp_path, monkeypatch):
 
         return update_with_nan
 
-    monkeypatch.setattr(jt, "make_update", poisoned)
+    monkeypatch.setattr(program, "make_update", poisoned)
     monkeypatch.setattr(jt, "_PROGRAMS", {})
     out = tmp_path / "run"
     cfg = jax_config(out, episodes=10, checkpoint_every=2, eval_every=0)
@@ -301,21 +300,21 @@ def test_backend_selection_and_bad_groups(tmp_path):
         jax_config(tmp_path / "d", backend="torch")
     a, b = jax_config(tmp_path / "e"), jax_config(tmp_path / "f", eval_episodes=3)
     with pytest.raises(ValueError, match="share every field but seed"):
-        jt.resolve_group([a, b])
+        program.resolve_group([a, b])
     # The advance rule is part of the program: another threshold is another group and program.
     c = jax_config(tmp_path / "h", scheduler=SchedulerConfig(threshold=0.9, window=2, timeout=4))
     with pytest.raises(ValueError, match="scheduler"):
-        jt.resolve_group([a, c])
-    assert jt._program_key(jt.resolve_group([a]), None) != jt._program_key(
-        jt.resolve_group([c]), None
+        program.resolve_group([a, c])
+    assert jt._program_key(program.resolve_group([a]), None) != jt._program_key(
+        program.resolve_group([c]), None
     )
     # ... but the strategy is data: every strategy shares one program.
     d = jax_config(tmp_path / "i", strategy="random")
-    assert jt._program_key(jt.resolve_group([a]), None) == jt._program_key(
-        jt.resolve_group([d]), None
+    assert jt._program_key(program.resolve_group([a]), None) == jt._program_key(
+        program.resolve_group([d]), None
     )
     with pytest.raises(ValueError, match="spread pools only"):
-        jt.resolve_group([tiny_config(tmp_path / "g", tasks=("tiny-mw2",), backend="jax")])
+        program.resolve_group([tiny_config(tmp_path / "g", tasks=("tiny-mw2",), backend="jax")])
 
 
 def test_mixed_episode_lengths_are_refused(tmp_path):
@@ -344,8 +343,8 @@ import json, sys
 from pathlib import Path
 import jax
 sys.path.insert(0, {root!r})
-from tests.train.test_jax_train import jax_config
-import jaxcl.jax_train as jt
+from tests.training.test_jitted import jax_config
+import jaxcl.training.jitted as jt
 assert jax.device_count() == 2, jax.devices()
 out = Path({out!r})
 t = jt.JaxTrainer(jt.same_seed_group(jax_config(out / "seed0"), [0, 1], out), group_dir=out)

@@ -1,7 +1,10 @@
-"""Fully jitted MADDPG training on the JAX Simple Spread (purejaxrl style), seeds as a vmap axis.
+"""The jitted training loop: MADDPG on the JAX Simple Spread (purejaxrl style), seeds as a vmap
+axis — the driver that compiles, runs, logs and checkpoints the program of
+:mod:`jaxcl.training.program`.
 
-The host loop of :mod:`jaxcl.train` stays the reference (and the only path for MultiWalker). This
-path runs *everything* of a spread run on device, inside one compiled program per run shape:
+The host loop of :mod:`jaxcl.training.host` stays the reference (and the only path for
+MultiWalker). This path runs *everything* of a spread run on device, inside one compiled program
+per run shape:
 
 * env steps of :class:`~jaxcl.envs.jax_spread.JaxSpread` (the whole pool as data, so a curriculum
   that changes task never recompiles), exploration, a device-side replay ring, the MADDPG update
@@ -15,12 +18,13 @@ path runs *everything* of a spread run on device, inside one compiled program pe
 * the seed axis is sharded over the available devices (``NamedSharding`` on a 1-D ``"seeds"``
   mesh) when the seed count is a multiple of the device count; nothing changes for the user.
 
-**Same config, same schedule, same outputs.** It reads the same :class:`~jaxcl.train.TrainConfig`
-and writes, per seed, the same ``config.json`` and ``metrics.jsonl`` records (episode, update,
-eval, advance, resume, stop; see :mod:`jaxcl.train`) and returns the same summary keys, plus
-``"backend": "jax"``. The update schedule (``learning_starts``, ``update_every``,
-``updates_per_round``, batch size), the exploration noise and the scheduler rule are the config's,
-identical to the host loop. What differs, by construction:
+**Same config, same schedule, same outputs.** It reads the same
+:class:`~jaxcl.training.TrainConfig` and writes, per seed, the same ``config.json`` and
+``metrics.jsonl`` records (episode, update, eval, advance, resume, stop; see
+:mod:`jaxcl.training.runlog`) and returns the same summary keys, plus ``"backend": "jax"``. The
+update schedule (``learning_starts``, ``update_every``, ``updates_per_round``, batch size), the
+exploration noise and the scheduler rule are the config's, identical to the host loop.
+What differs, by construction:
 
 * random numbers: env spawns, exploration noise, replay sampling and the ``random`` strategy's
   draws come from typed JAX keys (``key(seed)`` split into init/act/update/env/eval, and
@@ -43,10 +47,10 @@ state, not program structure, so every strategy of a comparison shares one compi
 evaluation interval / 50 episodes when checkpoints are off at intermediate points): one orbax step
 holding every seed's learner state, replay ring, keys and scheduler state, in
 ``GROUP/checkpoints`` (``GROUP`` = the run's ``out`` for one seed, the comparison directory for
-several). Saves are atomic (see :mod:`jaxcl.checkpoint`); a resumed run continues bit-exactly (the
-env state at a chunk boundary is between episodes, so nothing is lost), and each seed's
-``metrics.jsonl`` is rewritten with the records before the restored step. SIGTERM/SIGINT finish
-the current chunk, save and return ``stopped``.
+several). Saves are atomic (see :mod:`jaxcl.training.checkpoint`); a resumed run continues
+bit-exactly (the env state at a chunk boundary is between episodes, so nothing is lost), and each
+seed's ``metrics.jsonl`` is rewritten with the records before the restored step.
+SIGTERM/SIGINT finish the current chunk, save and return ``stopped``.
 
 Shape legend: ``S`` seeds, ``N`` agent slots, ``O`` slot obs, ``A`` actions, ``C`` replay
 capacity, ``K`` pool tasks, ``E`` episodes in a chunk, ``Q`` evaluated tasks, ``T`` steps.
@@ -56,41 +60,36 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcl.checkpoint import CheckpointStore, NoCheckpointError
-from jaxcl.curriculum import CurriculumScheduler
 from jaxcl.curriculum import jax_scheduler as js
-from jaxcl.envs.jax_spread import JaxSpread, SpreadParams
-from jaxcl.maddpg import Batch, MADDPGConfig, MADDPGState, init_state, make_networks, make_update
-from jaxcl.runlog import RunLog, read_jsonl
-from jaxcl.train import (
-    StopSignals,
-    TrainConfig,
-    TrainingDiverged,
-    _before,
-    _check_writable,
-    config_differences,
-    noise_std_jnp,
-    refuse_existing_run,
-    write_config,
+from jaxcl.training.checkpoint import CheckpointStore, NoCheckpointError
+from jaxcl.training.config import TrainConfig, config_differences
+from jaxcl.training.program import (
+    UPDATE_FIELDS,
+    DeviceBuffer,
+    EpisodeLog,
+    Program,
+    make_chunk,
+    make_init,
+    resolve_group,
+    shared_json,
+    strategy_data,
 )
+from jaxcl.training.run_dir import check_writable, refuse_existing_run, write_config
+from jaxcl.training.runlog import RunLog, precedes_checkpoint, read_jsonl
+from jaxcl.training.signals import StopSignals, TrainingDiverged
 
 #: Version of this path's checkpoint ``meta`` layout.
 CHECKPOINT_VERSION = 1
-#: Fields that may differ between the seeds of one program (everything else must be equal;
-#: of ``scheduler`` only its ``seed`` may differ).
-_PER_SEED = ("seed", "out", "progress")
 #: Fields the compiled program does not depend on: budgets and logging, and the strategy, whose
 #: order and ``random`` flag are data of the scheduler state (one program for every strategy).
 _NOT_IN_PROGRAM = (
@@ -104,422 +103,6 @@ _NOT_IN_PROGRAM = (
     "strategy",
     "complexity",
 )
-
-
-def _shared_json(config: TrainConfig) -> dict:
-    """``config.to_json()`` without the per-seed fields (and without the scheduler's seed)."""
-    d = {k: v for k, v in config.to_json().items() if k not in _PER_SEED}
-    d["scheduler"] = {k: v for k, v in d["scheduler"].items() if k != "seed"}
-    return d
-
-
-_UPDATE_FIELDS = (
-    "critic_loss",
-    "actor_loss",
-    "q_mean",
-    "target_mean",
-    "critic_grad_norm",
-    "actor_grad_norm",
-)
-
-
-@flax.struct.dataclass
-class DeviceBuffer:
-    """Replay ring of one seed on device (``C`` = capacity). Pointer and size are shared by all
-    seeds and live in :class:`Counters`."""
-
-    obs: jax.Array  # [C, N, O]
-    actions: jax.Array  # [C, N, A]
-    rewards: jax.Array  # [C, N]
-    next_obs: jax.Array  # [C, N, O]
-    done: jax.Array  # [C, N] bool
-    agent_mask: jax.Array  # [C, N] bool
-    next_agent_mask: jax.Array  # [C, N] bool
-
-
-@flax.struct.dataclass
-class SeedCarry:
-    """Everything one seed carries between episodes."""
-
-    learner: MADDPGState
-    buffer: DeviceBuffer
-    sched: js.SchedState
-    act_key: jax.Array
-    update_key: jax.Array
-    env_key: jax.Array
-    eval_key: jax.Array
-
-
-@flax.struct.dataclass
-class Counters:
-    """Counters equal for every seed (``[]`` int32 each)."""
-
-    episode: jax.Array
-    env_steps: jax.Array
-    updates: jax.Array
-    ptr: jax.Array
-    size: jax.Array
-
-
-class EpisodeLog(NamedTuple):
-    """Per-episode outputs of a chunk, stacked ``[E, ...]`` (``[E, S, ...]`` for per-seed ones)."""
-
-    active: jax.Array  # [E] bool, the episode ran (False past the budget)
-    env_steps: jax.Array  # [E] after the episode
-    updates: jax.Array  # [E] after the episode
-    n_updates: jax.Array  # [E] updates in the episode
-    task: jax.Array  # [E, S] pool index
-    returns: jax.Array  # [E, S, N]
-    success: jax.Array  # [E, S] bool
-    update_sums: jax.Array  # [E, S, 6] sums of the _UPDATE_FIELDS
-    first_nonfinite: jax.Array  # [E, S] index within the episode's updates, -1 = none
-    sched: js.Step  # [E, S] each
-    eval_done: jax.Array  # [E] bool
-    eval_stats: jax.Array  # [E, S, Q, 3]: return_mean, return_std, success_rate
-
-
-class Program(NamedTuple):
-    """A resolved group of runs: the static pieces of the compiled program."""
-
-    configs: tuple[TrainConfig, ...]
-    tasks: tuple  # pool tasks, config order
-    env: JaxSpread
-    pool: SpreadParams  # [K] stacked
-    mcfg: MADDPGConfig
-    order: tuple[str, ...]
-    order_pool_idx: tuple[int, ...]
-    eval_tasks: tuple[int, ...]  # pool indices, target first
-    steps_per_episode: int
-    total_episodes: int
-    chunk: int
-
-
-def resolve_group(configs: Sequence[TrainConfig]) -> Program:
-    """Checks that ``configs`` can share one program and builds its static pieces.
-
-    Raises:
-        ValueError: not spread, differing non-seed fields, pool tasks with different
-            ``max_cycles``, or any error of :meth:`TrainConfig.resolve`.
-    """
-    configs = tuple(configs)
-    if not configs:
-        raise ValueError("configs: give at least one run")
-    base = _shared_json(configs[0])
-    for c in configs[1:]:
-        mine = _shared_json(c)
-        diff = [k for k in base if base[k] != mine[k]]
-        if diff:
-            raise ValueError(f"runs in one JAX program must share every field but seed; {diff}")
-    seeds = [c.seed for c in configs]
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds: give distinct seeds, got {seeds}")
-    outs = [str(c.out) for c in configs]
-    if len(set(outs)) != len(outs):
-        raise ValueError(f"out: every seed needs its own directory, got {outs}")
-    cfg = configs[0]
-    spec = cfg.resolve()
-    if spec.family != "spread":
-        raise ValueError(f"the JAX training path runs spread pools only, got {spec.family}")
-    tasks = tuple(spec.tasks[name] for name in cfg.tasks)
-    cycles = sorted({t.max_cycles for t in tasks})
-    if len(cycles) != 1:
-        raise ValueError(
-            f"max_cycles: the JAX path needs one episode length for the whole pool, got "
-            f"{ {t.name: t.max_cycles for t in tasks} }; use --backend pettingzoo"
-        )
-    env = JaxSpread(spec.n_max, spec.l_max)
-    steps = cycles[0]
-    order = CurriculumScheduler.from_pool(spec.pool, cfg.strategy, cfg.target, cfg.scheduler).order
-    names = list(cfg.tasks)
-    order_idx = tuple(names.index(n) for n in order)
-    eval_names = [cfg.target_task]
-    if cfg.eval_pool:
-        eval_names += [n for n in names if n != cfg.target_task]
-    by_steps = math.ceil(cfg.env_steps / steps) if cfg.env_steps is not None else None
-    budgets = [b for b in (cfg.episodes, by_steps) if b is not None]
-    total = min(budgets)
-    if cfg.checkpoint_every:
-        chunk = cfg.checkpoint_every
-    elif cfg.eval_every:
-        chunk = cfg.eval_every
-    else:
-        chunk = 50
-    chunk = max(1, min(chunk, total))
-    return Program(
-        configs=configs,
-        tasks=tasks,
-        env=env,
-        pool=env.pool_params(tasks),
-        mcfg=spec.maddpg,
-        order=tuple(order),
-        order_pool_idx=order_idx,
-        eval_tasks=tuple(names.index(n) for n in eval_names),
-        steps_per_episode=steps,
-        total_episodes=total,
-        chunk=chunk,
-    )
-
-
-# --------------------------------------------------------------------------------- the program
-
-
-def _empty_buffer(mcfg: MADDPGConfig) -> DeviceBuffer:
-    c, n, o, a = mcfg.buffer_size, mcfg.n_max, mcfg.obs_dim, mcfg.act_dim
-    return DeviceBuffer(
-        obs=jnp.zeros((c, n, o), jnp.float32),
-        actions=jnp.zeros((c, n, a), jnp.float32),
-        rewards=jnp.zeros((c, n), jnp.float32),
-        next_obs=jnp.zeros((c, n, o), jnp.float32),
-        done=jnp.zeros((c, n), bool),
-        agent_mask=jnp.zeros((c, n), bool),
-        next_agent_mask=jnp.zeros((c, n), bool),
-    )
-
-
-def make_init(prog: Program):
-    """``init(run_keys [S], sched_keys [S], order [K], n_order [], random []) -> (SeedCarry [S],
-    Counters)``, jitted. ``run_keys`` from ``key(config.seed)``, ``sched_keys`` from
-    ``key(config.scheduler.seed)``; the strategy (order, its length, the random flag) is data."""
-    mcfg = prog.mcfg
-    cfg = prog.configs[0]
-    rows = len(prog.tasks)
-
-    def one(key, sched_key, order, n_order, random):
-        init_k, act_k, upd_k, env_k, eval_k = jax.random.split(key, 5)
-        return SeedCarry(
-            learner=init_state(mcfg, init_k),
-            buffer=_empty_buffer(mcfg),
-            sched=js.init(rows, cfg.scheduler, random, sched_key, n_order, order),
-            act_key=act_k,
-            update_key=upd_k,
-            env_key=env_k,
-            eval_key=eval_k,
-        )
-
-    def init(keys, sched_keys, order, n_order, random):
-        z = jnp.zeros((), jnp.int32)
-        seeds = jax.vmap(one, in_axes=(0, 0, None, None, None))(
-            keys, sched_keys, order, n_order, random
-        )
-        return seeds, Counters(z, z, z, z, z)
-
-    return jax.jit(init)
-
-
-def strategy_data(prog: Program) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """``(order [K] pool indices, zero-padded; n_order []; random [])`` of the group's strategy."""
-    order = np.zeros(len(prog.tasks), np.int32)
-    order[: len(prog.order_pool_idx)] = prog.order_pool_idx
-    random = prog.configs[0].strategy == "random"
-    return jnp.asarray(order), jnp.int32(len(prog.order)), jnp.bool_(random)
-
-
-def make_chunk(prog: Program):
-    """``chunk(seeds: SeedCarry [S], ctr, total [], stop_at []) -> (seeds, ctr, EpisodeLog [E])``,
-    jitted.
-
-    Runs up to ``prog.chunk`` episodes; episodes from ``stop_at`` on (the next checkpoint or the
-    budget ``total``; both traced, so a resume with another budget or from an odd step reuses the
-    program and still checkpoints on time) are skipped by ``lax.cond``."""
-    env, mcfg, cfg = prog.env, prog.mcfg, prog.configs[0]
-    nets = make_networks(mcfg)
-    update = make_update(mcfg, nets, jit=False)
-    sched_cfg = cfg.scheduler
-    pool = prog.pool
-    eval_idx = jnp.asarray(prog.eval_tasks, jnp.int32)
-    steps = prog.steps_per_episode
-    eval_every = cfg.eval_every
-    n_eval = cfg.eval_episodes
-    low, high, scale = mcfg.act_low, mcfg.act_high, mcfg.act_scale
-    cap = mcfg.buffer_size
-
-    def task_params(k):
-        return jax.tree.map(lambda x: x[k], pool)
-
-    def act(actor_params, obs, mask, key, std):
-        mean = nets.actor_apply(actor_params, obs[None])[0]  # [N, A]
-        eps = jax.random.normal(key, mean.shape, mean.dtype)
-        a = jnp.clip(mean + std * scale * eps, low, high)
-        return jnp.where(mask[:, None], a, 0.0)
-
-    def greedy(actor_params, obs, mask):
-        mean = nets.actor_apply(actor_params, obs[None])[0]
-        return jnp.where(mask[:, None], mean, 0.0)
-
-    def write(buf: DeviceBuffer, ptr, tr: tuple) -> DeviceBuffer:
-        return jax.tree.map(lambda b, x: b.at[ptr].set(x), buf, DeviceBuffer(*tr))
-
-    def sample(buf: DeviceBuffer, size, key) -> Batch:
-        idx = jax.random.randint(key, (mcfg.batch_size,), 0, size)
-        return Batch(
-            obs=buf.obs[idx],
-            actions=buf.actions[idx],
-            rewards=buf.rewards[idx],
-            next_obs=buf.next_obs[idx],
-            done=buf.done[idx],
-            agent_mask=buf.agent_mask[idx],
-            next_agent_mask=buf.next_agent_mask[idx],
-        )
-
-    def one_update(learner, buf, size, key):
-        batch = sample(buf, size, key)
-        learner, m = update(learner, batch, key)
-        sums = jnp.stack([getattr(m, f) for f in _UPDATE_FIELDS])
-        return learner, sums, m.nonfinite
-
-    def evaluate(actor_params, eval_key, episode):
-        """``[Q, 3]`` (return_mean, return_std, success_rate) of one seed."""
-        keys = jax.random.split(jax.random.fold_in(eval_key, episode), n_eval)
-
-        def one_episode(k, key):
-            params = task_params(k)
-            obs, state = env.reset(key, params)
-
-            def body(c, _):
-                obs, state, ret = c
-                a = greedy(actor_params, obs, params.agent_mask)
-                obs, state, r, _ = env.step_env(state, a)
-                return (obs, state, ret + r), None
-
-            (_, state, ret), _ = jax.lax.scan(
-                body, (obs, state, jnp.zeros(env.n_max)), None, length=steps
-            )
-            n = jnp.sum(params.agent_mask)
-            per_agent = jnp.sum(jnp.where(params.agent_mask, ret, 0.0)) / n
-            return per_agent, state.success
-
-        def one_task(k):
-            per_ep, succ = jax.vmap(one_episode, in_axes=(None, 0))(k, keys)
-            return jnp.stack([per_ep.mean(), per_ep.std(), succ.mean()])
-
-        return jax.vmap(one_task)(eval_idx)
-
-    def run_episode(seeds: SeedCarry, ctr: Counters, total):
-        s = jax.tree.leaves(seeds.learner)[0].shape[0]
-        task = jax.vmap(lambda st: st.order[st.index])(seeds.sched)  # [S] pool index
-        params = jax.vmap(task_params)(task)
-        reset_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(seeds.env_key, ctr.episode)
-        obs, state = jax.vmap(env.reset)(reset_keys, params)
-
-        def step(c, _):
-            seeds, ctr, state, obs, ret, sums, first, n_upd = c
-            std = noise_std_jnp(mcfg, ctr.env_steps)
-            keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(seeds.act_key, ctr.env_steps)
-            mask = state.params.agent_mask  # [S, N]
-            actions = jax.vmap(act, in_axes=(0, 0, 0, 0, None))(
-                seeds.learner.actor_params, obs, mask, keys, std
-            )
-            next_obs, state, reward, _ = jax.vmap(env.step_env)(state, actions)
-            done = jnp.zeros_like(mask)  # truncation only: always bootstrap
-            buf = jax.vmap(write, in_axes=(0, None, 0))(
-                seeds.buffer, ctr.ptr, (obs, actions, reward, next_obs, done, mask, mask)
-            )
-            env_steps = ctr.env_steps + 1
-            size = jnp.minimum(ctr.size + 1, cap)
-            ctr = ctr.replace(env_steps=env_steps, ptr=(ctr.ptr + 1) % cap, size=size)
-            seeds = seeds.replace(buffer=buf)
-            due = (size >= mcfg.learning_starts) & (env_steps % mcfg.update_every == 0)
-
-            # Only what an update changes goes through the cond; the replay ring (MBs) and the
-            # keys are read-only captures, so the skip branch copies nothing big.
-            buffer, update_key = seeds.buffer, seeds.update_key
-
-            def do_updates(args):
-                learner, ctr, sums, first, n_upd = args
-                for _ in range(mcfg.updates_per_round):
-                    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(update_key, ctr.updates)
-                    learner, m, bad = jax.vmap(one_update, in_axes=(0, 0, None, 0))(
-                        learner, buffer, ctr.size, keys
-                    )
-                    sums = sums + m
-                    first = jnp.where((first < 0) & bad, n_upd, first)
-                    n_upd = n_upd + 1
-                    ctr = ctr.replace(updates=ctr.updates + 1)
-                return learner, ctr, sums, first, n_upd
-
-            learner, ctr, sums, first, n_upd = jax.lax.cond(
-                due, do_updates, lambda a: a, (seeds.learner, ctr, sums, first, n_upd)
-            )
-            seeds = seeds.replace(learner=learner)
-            return (seeds, ctr, state, next_obs, ret + reward, sums, first, n_upd), None
-
-        carry0 = (
-            seeds,
-            ctr,
-            state,
-            obs,
-            jnp.zeros((s, env.n_max)),
-            jnp.zeros((s, len(_UPDATE_FIELDS))),
-            jnp.full((s,), -1, jnp.int32),
-            jnp.zeros((), jnp.int32),
-        )
-        (seeds, ctr, state, _, ret, sums, first, n_upd), _ = jax.lax.scan(
-            step, carry0, None, length=steps
-        )
-        success = state.success  # [S]
-        sched, sched_step = jax.vmap(js.record, in_axes=(0, 0, None))(
-            seeds.sched, success, sched_cfg
-        )
-        seeds = seeds.replace(sched=sched)
-        ctr = ctr.replace(episode=ctr.episode + 1)
-        eval_due = ctr.episode == total
-        if eval_every:
-            eval_due = eval_due | (ctr.episode % eval_every == 0)
-        q = len(prog.eval_tasks)
-        stats = jax.lax.cond(
-            eval_due,
-            lambda: jax.vmap(evaluate, in_axes=(0, 0, None))(
-                seeds.learner.actor_params, seeds.eval_key, ctr.episode
-            ),
-            lambda: jnp.zeros((s, q, 3)),
-        )
-        log = EpisodeLog(
-            active=jnp.bool_(True),
-            env_steps=ctr.env_steps,
-            updates=ctr.updates,
-            n_updates=n_upd,
-            task=task,
-            returns=jnp.where(params.agent_mask, ret, 0.0),
-            success=success,
-            update_sums=sums,
-            first_nonfinite=first,
-            sched=sched_step,
-            eval_done=eval_due,
-            eval_stats=stats,
-        )
-        return seeds, ctr, log
-
-    def skip(seeds: SeedCarry, ctr: Counters, total):
-        s = jax.tree.leaves(seeds.learner)[0].shape[0]
-        z = jnp.zeros((s,), jnp.int32)
-        log = EpisodeLog(
-            active=jnp.bool_(False),
-            env_steps=ctr.env_steps,
-            updates=ctr.updates,
-            n_updates=jnp.int32(0),
-            task=z,
-            returns=jnp.zeros((s, env.n_max)),
-            success=jnp.zeros((s,), bool),
-            update_sums=jnp.zeros((s, len(_UPDATE_FIELDS))),
-            first_nonfinite=jnp.full((s,), -1, jnp.int32),
-            sched=js.Step(z, z, z, z, jnp.zeros((s,))),
-            eval_done=jnp.bool_(False),
-            eval_stats=jnp.zeros((s, len(prog.eval_tasks), 3)),
-        )
-        return seeds, ctr, log
-
-    def chunk(seeds: SeedCarry, ctr: Counters, total: jax.Array, stop_at: jax.Array):
-        def body(c, _):
-            seeds, ctr = c
-            seeds, ctr, log = jax.lax.cond(
-                ctr.episode < stop_at, run_episode, skip, seeds, ctr, total
-            )
-            return (seeds, ctr), log
-
-        (seeds, ctr), logs = jax.lax.scan(body, (seeds, ctr), None, length=prog.chunk)
-        return seeds, ctr, logs
-
-    return jax.jit(chunk, donate_argnums=(0,))
 
 
 # ------------------------------------------------------------------------------------- driver
@@ -537,7 +120,7 @@ def clear_program_cache() -> None:
 def _program_key(prog: Program, sharding) -> str:
     """Everything the compiled program depends on: the group's shared config (seed fields
     dropped), the seed count, the chunk length and whether the seed axis is sharded."""
-    shared = {k: v for k, v in _shared_json(prog.configs[0]).items() if k not in _NOT_IN_PROGRAM}
+    shared = {k: v for k, v in shared_json(prog.configs[0]).items() if k not in _NOT_IN_PROGRAM}
     shared["_chunk"] = prog.chunk
     shared["_seeds"] = len(prog.configs)
     shared["_sharded"] = sharding is not None
@@ -597,8 +180,8 @@ class JaxTrainer:
             group_dir = self.configs[0].out
         self.group = Path(group_dir)
         for c in self.configs:
-            _check_writable(Path(c.out))
-        _check_writable(self.group)
+            check_writable(Path(c.out))
+        check_writable(self.group)
         self.store = CheckpointStore(self.group / "checkpoints", self.configs[0].max_to_keep)
         if not resume:
             self._refuse_existing_runs()
@@ -726,7 +309,7 @@ class JaxTrainer:
         for c in self.configs:
             path = Path(c.out) / "metrics.jsonl"
             records = read_jsonl(path) if path.is_file() else []
-            keeps.append([rec for rec in records if _before(rec, episodes)])
+            keeps.append([rec for rec in records if precedes_checkpoint(rec, episodes)])
         return keeps
 
     def save(self) -> None:
@@ -803,7 +386,7 @@ class JaxTrainer:
                             "env_steps": env_steps,
                             "n": n_upd,
                             "update_step": int(logs.updates[e]),
-                            **{f: float(sums[i]) / n_upd for i, f in enumerate(_UPDATE_FIELDS)},
+                            **{f: float(sums[i]) / n_upd for i, f in enumerate(UPDATE_FIELDS)},
                         }
                     )
                 st = jax.tree.map(lambda x, e=e, s=s: x[e, s], logs.sched)
@@ -870,7 +453,7 @@ class JaxTrainer:
         """Trains every seed until the budget is spent (or a signal stops it); call once.
 
         Returns:
-            One summary per seed (the keys of :func:`jaxcl.train.train`, plus ``backend``,
+            One summary per seed (the keys of :func:`jaxcl.training.train`, plus ``backend``,
             ``seeds_in_program`` and ``timers_s`` = {compile, run, log, checkpoint}).
         """
         cfg = self.configs[0]

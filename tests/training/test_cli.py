@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import pytest
 
-import jaxcl.train as train_mod
+import jaxcl.training.host_jit as host_jit
 from jaxcl.cli import main
 
 from .helpers import tiny_cli_args, tiny_config
@@ -63,7 +63,7 @@ def test_out_with_a_different_config_is_refused(tmp_path, capsys):
 
 
 def test_nan_stops_with_exit_3(tmp_path, capsys, monkeypatch):
-    real = train_mod.make_update
+    real = host_jit.make_update
 
     def poisoned(config, **kw):
         update = real(config, **kw)
@@ -74,7 +74,7 @@ def test_nan_stops_with_exit_3(tmp_path, capsys, monkeypatch):
 
         return update_with_nan
 
-    monkeypatch.setattr(train_mod, "make_update", poisoned)
+    monkeypatch.setattr(host_jit, "make_update", poisoned)
     assert main(tiny_cli_args(tmp_path / "run", "--episodes", "5", "--eval-every", "0")) == 3
     line = _error_line(capsys)
     assert "non-finite loss or gradient at update step 2" in line

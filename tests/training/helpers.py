@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from jaxcl.train import TrainConfig
+from jaxcl.training import TrainConfig
 
 SUITE = str(Path(__file__).with_name("tiny.toml"))
 
@@ -22,7 +22,7 @@ def tiny_config(out, tasks=("tiny-n2-m2",), **kw) -> TrainConfig:
         out=Path(out),
         maddpg=TINY_MADDPG,
         progress=False,
-        backend="pettingzoo",  # these tests exercise the host loop; tests/train/test_jax_train.py the JAX one
+        backend="pettingzoo",  # these tests exercise the host loop; tests/training/test_jitted.py the JAX one
     )
     base.update(kw)
     return TrainConfig(**base)

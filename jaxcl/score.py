@@ -1,0 +1,185 @@
+"""What ``jaxcl score`` computes: the metric on a recorded trajectory file, or on random-policy
+rollouts of every task of a suite, as a JSON-ready result, CSV rows and a text table.
+
+Shape legend: ``B`` episodes, ``T`` time, ``N`` agents, ``D`` space.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcl.tables import format_table
+
+#: The metric's components, in the order of every table and CSV.
+COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
+
+
+def load_trajectory_file(path: Path) -> dict[str, np.ndarray]:
+    """Reads a ``.npz`` of recorded trajectories for :func:`score_file`.
+
+    The file holds ``positions [B, T, N, D]`` and optionally ``alive [B, T, N]`` (bool),
+    ``n_goals`` and ``local_ratio`` (scalars or ``[B]``).
+
+    Raises:
+        ValueError: the file is missing, unreadable, or lacks ``positions``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except Exception as err:  # zipfile/pickle/format errors all mean "not a readable npz"
+        raise ValueError(f"{path}: not a readable .npz file ({err})") from err
+    if "positions" not in arrays:
+        raise ValueError(f"{path}: missing key 'positions' (found: {sorted(arrays) or 'none'})")
+    return arrays
+
+
+def score_file(
+    path: Path,
+    n_goals: float | None = None,
+    local_ratio: float | None = None,
+    *,
+    theta: float,
+    alpha: float,
+    weights: tuple[float, float, float],
+) -> dict[str, Any]:
+    """Scores every episode of a trajectory file (:func:`load_trajectory_file`).
+
+    Args:
+        path: the ``.npz``.
+        n_goals: goal count; None = the file's ``n_goals``.
+        local_ratio: local cooperation ratio in ``[0, 1]``; None = the file's ``local_ratio``.
+        theta: contact radius, normalised units.
+        alpha: interference distance scale.
+        weights: ``(w_H, w_I, w_O)`` of the combined score.
+
+    Returns:
+        ``{"episodes": [{component: float}] (one per episode), "mean": {component: float}}``.
+
+    Raises:
+        ValueError: an unreadable file, or no ``n_goals``/``local_ratio`` in the file or the call.
+    """
+    from jaxcl.metrics import coordination_complexity
+
+    data = load_trajectory_file(path)
+    n_goals = n_goals if n_goals is not None else data.get("n_goals")
+    local_ratio = local_ratio if local_ratio is not None else data.get("local_ratio")
+    if n_goals is None:
+        raise ValueError(f"{path}: no 'n_goals' in the file; pass --n-goals")
+    if local_ratio is None:
+        raise ValueError(f"{path}: no 'local_ratio' in the file; pass --local-ratio")
+    scores = coordination_complexity(
+        data["positions"],
+        data.get("alive"),
+        n_goals=n_goals,
+        local_ratio=local_ratio,
+        theta=theta,
+        alpha=alpha,
+        weights=weights,
+    )
+    per_ep = {k: np.asarray(v, dtype=np.float64) for k, v in zip(COMPONENTS, scores, strict=True)}
+    n_ep = per_ep["combined"].shape[0]
+    episodes = [{k: float(per_ep[k][b]) for k in COMPONENTS} for b in range(n_ep)]
+    mean = {k: float(per_ep[k].mean()) for k in COMPONENTS}
+    return {"episodes": episodes, "mean": mean}
+
+
+def file_csv(result: Mapping[str, Any]) -> tuple[list[str], list[list]]:
+    """``(header, rows)`` of :func:`score_file`'s result: one row per episode."""
+    rows = [[b, *e.values()] for b, e in enumerate(result["episodes"])]
+    return ["episode", *COMPONENTS], rows
+
+
+def file_text(result: Mapping[str, Any]) -> str:
+    """The text table of :func:`score_file`'s result: one row per episode, then the mean."""
+    episodes, mean = result["episodes"], result["mean"]
+    rows = [[str(b)] + [f"{e[k]:.4f}" for k in COMPONENTS] for b, e in enumerate(episodes)]
+    rows.append(["mean"] + [f"{mean[k]:.4f}" for k in COMPONENTS])
+    return format_table(["episode", "H", "I", "O", "C"], rows)
+
+
+def score_suite(
+    suite_name: str,
+    episodes: int,
+    seed: int,
+    *,
+    backend: str,
+    theta: float,
+    alpha: float,
+    weights: tuple[float, float, float],
+) -> dict[str, Any]:
+    """Random-policy rollouts and scores of every task of a suite, sorted by combined ``C``.
+
+    Args:
+        suite_name: a built-in suite name or a suite TOML path.
+        episodes: random-policy episodes per task.
+        seed: rollout seed.
+        backend: ``jax`` or ``pettingzoo`` (:func:`jaxcl.validation.runner.score_tasks`).
+        theta: contact radius, normalised units.
+        alpha: interference distance scale.
+        weights: ``(w_H, w_I, w_O)`` of the combined score.
+
+    Returns:
+        ``{"suite", "episodes", "seed", "backend" (the backends that ran, ``+``-joined),
+        "tasks": [{"name", "family", "n_agents", component: {"mean", "std"}, "random_return",
+        "random_success"}]}``.
+    """
+    from jaxcl.tasks import load_suite
+    from jaxcl.validation.runner import score_tasks
+
+    suite = load_suite(suite_name)
+    records = score_tasks(
+        suite.tasks, episodes, seed, backend=backend, theta=theta, alpha=alpha, weights=weights
+    )
+    used = "+".join(sorted({r["backend"] for r in records}))
+    records.sort(key=lambda r: r["combined"]["mean"])
+    keys = ("name", "family", "n_agents", *COMPONENTS, "random_return", "random_success")
+    tasks = [{k: r[k] for k in keys} for r in records]
+    return {
+        "suite": suite.name,
+        "episodes": episodes,
+        "seed": seed,
+        "backend": used,
+        "tasks": tasks,
+    }
+
+
+def suite_csv(result: Mapping[str, Any]) -> tuple[list[str], list[list]]:
+    """``(header, rows)`` of :func:`score_suite`'s result: one row per task, mean and std."""
+    header = ["name", "family", "n_agents"]
+    for k in COMPONENTS:
+        header += [f"{k}_mean", f"{k}_std"]
+    header += ["random_return", "random_success"]
+    rows = [
+        [t["name"], t["family"], t["n_agents"]]
+        + [v for k in COMPONENTS for v in (t[k]["mean"], t[k]["std"])]
+        + [t["random_return"], t["random_success"]]
+        for t in result["tasks"]
+    ]
+    return header, rows
+
+
+def suite_text(result: Mapping[str, Any]) -> str:
+    """A heading line and the text table of :func:`score_suite`'s result (``mean±std`` cells)."""
+
+    def pm(d: Mapping[str, float]) -> str:
+        return f"{d['mean']:.3f}±{d['std']:.3f}"
+
+    rows: Sequence[list[str]] = [
+        [t["name"], t["family"], str(t["n_agents"])]
+        + [pm(t[k]) for k in COMPONENTS]
+        + [f"{t['random_return']:.2f}", f"{t['random_success']:.2f}"]
+        for t in result["tasks"]
+    ]
+    heading = (
+        f"suite {result['suite']}: {result['episodes']} random episodes per task, "
+        f"seed {result['seed']}, backend {result['backend']}"
+    )
+    table = format_table(["task", "family", "N", "H", "I", "O", "C", "return", "success"], rows)
+    return heading + "\n" + table

@@ -1,0 +1,68 @@
+"""MADDPG training loops over a curriculum (DESIGN.md §5–§6, §7), one job per module.
+
+* :mod:`~jaxcl.training.config` — :class:`TrainConfig`, its resolution, resumable fields,
+  :func:`uses_jax` (which loop a config runs on);
+* :mod:`~jaxcl.training.dispatch` — :func:`train`, the entry point: one run on the loop its
+  config picks, and :func:`summary_text`, its summary as ``jaxcl train`` prints it;
+* :mod:`~jaxcl.training.host` — the host loop on the PettingZoo envs (:class:`Trainer`), with
+  :mod:`~jaxcl.training.host_jit` (its jitted explore/greedy/update) and
+  :mod:`~jaxcl.training.episodes` (seeds, slot observations, policy episodes);
+* :mod:`~jaxcl.training.jitted` — the fully jitted loop on the JAX Simple Spread, seeds as a
+  ``vmap`` axis (:class:`JaxTrainer`, :func:`train_group`), running the program of
+  :mod:`~jaxcl.training.program`;
+* shared by both loops: :mod:`~jaxcl.training.run_dir` (the run folder and ``config.json``),
+  :mod:`~jaxcl.training.signals` (SIGTERM/SIGINT, :class:`TrainingDiverged`),
+  :mod:`~jaxcl.training.checkpoint` (orbax checkpoints), :mod:`~jaxcl.training.runlog`
+  (``metrics.jsonl`` and wandb) and :mod:`~jaxcl.training.noise` (the noise schedule on device).
+"""
+
+from jaxcl.training.checkpoint import CheckpointStore, NoCheckpointError
+from jaxcl.training.config import (
+    BACKENDS,
+    RESUMABLE_FIELDS,
+    Run,
+    TrainConfig,
+    config_differences,
+    uses_jax,
+)
+from jaxcl.training.dispatch import summary_text, train
+from jaxcl.training.episodes import (
+    EpisodeResult,
+    episode_seed,
+    eval_seeds,
+    run_episode,
+    summarize_episodes,
+)
+from jaxcl.training.host import Trainer
+from jaxcl.training.jitted import JaxTrainer, clear_program_cache, same_seed_group, train_group
+from jaxcl.training.noise import noise_std_jnp
+from jaxcl.training.runlog import RunLog, read_jsonl
+from jaxcl.training.signals import StopSignals, TrainingDiverged
+
+__all__ = [
+    "BACKENDS",
+    "RESUMABLE_FIELDS",
+    "CheckpointStore",
+    "EpisodeResult",
+    "JaxTrainer",
+    "NoCheckpointError",
+    "Run",
+    "RunLog",
+    "StopSignals",
+    "TrainConfig",
+    "Trainer",
+    "TrainingDiverged",
+    "clear_program_cache",
+    "config_differences",
+    "episode_seed",
+    "eval_seeds",
+    "noise_std_jnp",
+    "read_jsonl",
+    "run_episode",
+    "same_seed_group",
+    "summarize_episodes",
+    "summary_text",
+    "train",
+    "train_group",
+    "uses_jax",
+]

@@ -1,0 +1,278 @@
+"""The training run's configuration: :class:`TrainConfig`, its resolution into tasks and a MADDPG
+config (:class:`Run`), which fields a resume may change, and which loop a config runs on.
+
+Both loops read the same frozen config: the host loop (:mod:`jaxcl.training.host`) and the jitted
+loop (:mod:`jaxcl.training.jitted`); :func:`uses_jax` says which one :func:`jaxcl.training.train`
+picks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from jaxcl.curriculum import PoolEntry, SchedulerConfig
+from jaxcl.maddpg import MADDPGConfig
+from jaxcl.tasks import Task, get_task, load_suite
+
+#: Training backends (:attr:`TrainConfig.backend`).
+BACKENDS = ("jax", "pettingzoo")
+
+#: MADDPGConfig fields a run derives from its tasks (never overridden).
+_DERIVED_MADDPG = ("n_max", "obs_dim", "act_dim", "act_low", "act_high")
+
+#: TrainConfig fields that may change on ``--resume`` (budget, logging, evaluation, checkpoint
+#: policy): none of them changes what the learner sees.
+RESUMABLE_FIELDS = (
+    "episodes",
+    "env_steps",
+    "out",
+    "eval_every",
+    "eval_episodes",
+    "eval_pool",
+    "checkpoint_every",
+    "max_to_keep",
+    "wandb",
+    "wandb_project",
+    "progress",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Frozen; :meth:`resolve` turns it into tasks and a MADDPG config.
+
+    Budget: give ``episodes``, ``env_steps`` or both; the run stops at the end of the first
+    episode at which either is reached.
+    """
+
+    tasks: tuple[str, ...]
+    """The pool's task names, in suite order (one name for a plain ``jaxcl train --task``)."""
+    suite: str | None = None
+    """Built-in suite name or TOML path to look the tasks up in; None = all built-in suites."""
+    strategy: str = "target"
+    """Curriculum strategy (:data:`jaxcl.curriculum.STRATEGIES`); ``target`` = the target only."""
+    target: str | None = None
+    """The target task (evaluated); None = the pool's last task."""
+    complexity: tuple[float, ...] | None = None
+    """Per-task combined complexity ``C`` (pool order), needed by complexity/parameter/reverse;
+    None = 0.0 for every task (fine for ``target``, ``random`` and ``parameter``-by-count)."""
+    scheduler: SchedulerConfig = SchedulerConfig()
+    """Advance rule (threshold/window/timeout) and seed of the scheduler."""
+    episodes: int | None = None
+    """Training-episode budget."""
+    env_steps: int | None = None
+    """Environment-step budget (summed over tasks)."""
+    seed: int = 0
+    """Run seed (networks, exploration, episodes, evaluation, replay sampling)."""
+    eval_every: int = 50
+    """Evaluate every this many training episodes (and at the end); 0 = only at the end."""
+    eval_episodes: int = 10
+    """Deterministic-policy episodes per evaluation."""
+    eval_pool: bool = False
+    """Also evaluate every other pool task (not only the target)."""
+    checkpoint_every: int = 100
+    """Save a checkpoint every this many training episodes (and at the end); 0 = only at end."""
+    max_to_keep: int = 3
+    """Checkpoints kept (older ones deleted by orbax after a save)."""
+    out: Path = Path("runs/train")
+    """Run directory: config.json, metrics.jsonl, checkpoints/."""
+    n_max: int | None = None
+    """Agent slots; None = the largest agent count of the pool."""
+    l_max: int | None = None
+    """Landmark slots (spread); None = the largest landmark count of the pool."""
+    maddpg: tuple[tuple[str, Any], ...] = ()
+    """MADDPGConfig overrides as ``(field, value)`` pairs (a dict is accepted and sorted)."""
+    wandb: bool = False
+    """Mirror the metrics to Weights & Biases (optional extra; falls back to the JSONL)."""
+    wandb_project: str = "jaxcl"
+    """wandb project."""
+    progress: bool | None = None
+    """tqdm progress bar; None = only when stdout is a terminal."""
+    backend: str = "jax"
+    """``jax``: spread pools train in the fully jitted program of :mod:`jaxcl.training.jitted`
+    (the pool's tasks must share ``max_cycles``); MultiWalker has no JAX env and always runs the
+    host loop. ``pettingzoo``: the host loop of :mod:`jaxcl.training.host` on the real PettingZoo
+    envs."""
+
+    def __post_init__(self) -> None:
+        tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
+        object.__setattr__(self, "tasks", tasks)
+        object.__setattr__(self, "out", Path(self.out))
+        over = self.maddpg
+        if isinstance(over, Mapping):
+            over = over.items()
+        over = tuple(sorted((str(k), _freeze(v)) for k, v in over))
+        object.__setattr__(self, "maddpg", over)
+        if self.complexity is not None:
+            object.__setattr__(self, "complexity", tuple(float(c) for c in self.complexity))
+        if isinstance(self.scheduler, Mapping):
+            object.__setattr__(self, "scheduler", SchedulerConfig(**self.scheduler))
+
+        if not tasks:
+            raise ValueError("tasks: give at least one task")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {self.backend!r}")
+        if len(set(tasks)) != len(tasks):
+            raise ValueError(f"tasks: duplicate task names in {list(tasks)}")
+        if self.episodes is None and self.env_steps is None:
+            raise ValueError("budget: give --episodes and/or --env-steps")
+        for name in ("episodes", "env_steps"):
+            v = getattr(self, name)
+            if v is not None and (not _is_int(v) or v < 1):
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        for name in ("eval_every", "checkpoint_every", "seed"):
+            v = getattr(self, name)
+            if not _is_int(v) or v < 0:
+                raise ValueError(f"{name}: expected an integer >= 0, got {v!r}")
+        for name in ("eval_episodes", "max_to_keep"):
+            v = getattr(self, name)
+            if not _is_int(v) or v < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        for name in ("n_max", "l_max"):
+            v = getattr(self, name)
+            if v is not None and (not _is_int(v) or v < 1):
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        if self.complexity is not None and len(self.complexity) != len(tasks):
+            raise ValueError(f"complexity: {len(self.complexity)} values for {len(tasks)} tasks")
+        if self.target is not None and self.target not in tasks:
+            raise ValueError(f"target: {self.target!r} is not in the pool {list(tasks)}")
+        valid = {f.name for f in dataclasses.fields(MADDPGConfig)} - set(_DERIVED_MADDPG)
+        bad = [k for k, _ in over if k not in valid]
+        if bad:
+            raise ValueError(
+                f"maddpg: unknown or derived MADDPGConfig fields {bad}; valid: {sorted(valid)}"
+            )
+
+    @classmethod
+    def one_task(
+        cls, task: str, maddpg: Mapping[str, Any] | None = None, **fields: Any
+    ) -> TrainConfig:
+        """The one-task pool of ``jaxcl train --task``: strategy ``"target"``.
+
+        Args:
+            task: the task's name.
+            maddpg: MADDPGConfig overrides; entries that are None (flags not given) are dropped.
+            **fields: any other :class:`TrainConfig` field.
+        """
+        over = {k: v for k, v in (maddpg or {}).items() if v is not None}
+        return cls(tasks=(task,), strategy="target", maddpg=over, **fields)
+
+    @property
+    def target_task(self) -> str:
+        """The evaluated target: ``target`` or the pool's last task."""
+        return self.target if self.target is not None else self.tasks[-1]
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-JSON form (``config.json`` and the checkpoint's ``meta["config"]``)."""
+        d = dataclasses.asdict(self)
+        d["out"] = str(self.out)
+        d["tasks"] = list(self.tasks)
+        d["maddpg"] = {k: _thaw(v) for k, v in self.maddpg}
+        if self.complexity is not None:
+            d["complexity"] = list(self.complexity)
+        return json.loads(json.dumps(d))
+
+    def resolve(self) -> Run:
+        """Looks the tasks up and builds the MADDPG config.
+
+        Raises:
+            ValueError: unknown task/suite, mixed families, ``n_max``/``l_max`` smaller than a
+                task needs, or an invalid MADDPG override.
+        """
+        suite = load_suite(self.suite) if self.suite is not None else None
+        tasks = tuple(get_task(name, suite) for name in self.tasks)
+        families = sorted({t.family for t in tasks})
+        if len(families) != 1:
+            raise ValueError(f"tasks: one family per run, got {families}")
+        family = families[0]
+        biggest = max(tasks, key=lambda t: t.n_agents)
+        n_max = biggest.n_agents if self.n_max is None else self.n_max
+        if n_max < biggest.n_agents:
+            raise ValueError(
+                f"n_max={n_max} is smaller than task {biggest.name!r} with "
+                f"{biggest.n_agents} agents"
+            )
+        over = {k: _thaw(v) for k, v in self.maddpg}
+        if "hidden" in over:
+            over["hidden"] = tuple(over["hidden"])
+        if family == "spread":
+            most = max(tasks, key=lambda t: t.n_landmarks)
+            l_max = most.n_landmarks if self.l_max is None else self.l_max
+            if l_max < most.n_landmarks:
+                raise ValueError(
+                    f"l_max={l_max} is smaller than task {most.name!r} with "
+                    f"{most.n_landmarks} landmarks"
+                )
+            mcfg = MADDPGConfig.for_spread(n_max=n_max, l_max=l_max, **over)
+        else:
+            l_max = 0
+            mcfg = MADDPGConfig.for_multiwalker(n_max=n_max, **over)
+        complexity = self.complexity or (0.0,) * len(tasks)
+        pool = [PoolEntry(t.name, t.n_agents, c) for t, c in zip(tasks, complexity, strict=True)]
+        return Run(
+            tasks={t.name: t for t in tasks},
+            pool=tuple(pool),
+            family=family,
+            n_max=n_max,
+            l_max=l_max,
+            maddpg=mcfg,
+        )
+
+
+class Run(NamedTuple):
+    """A resolved :class:`TrainConfig`: task records, pool, family, slots, MADDPG config."""
+
+    tasks: dict[str, Task]
+    pool: tuple[PoolEntry, ...]
+    family: str
+    n_max: int
+    l_max: int
+    maddpg: MADDPGConfig
+
+
+def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[str]:
+    """Fields (outside :data:`RESUMABLE_FIELDS`) where a saved config differs from ``config``.
+
+    Returns:
+        ``["seed: 0 → 1", ...]``, empty when the run may continue.
+    """
+    mine = config.to_json()
+    # Runs saved before ``backend`` existed all ran the host loop.
+    saved = {"backend": "pettingzoo", **saved}
+    out = []
+    for key in sorted(set(mine) | set(saved)):
+        if key in RESUMABLE_FIELDS:
+            continue
+        a, b = saved.get(key, "<absent>"), mine.get(key, "<absent>")
+        if a != b:
+            out.append(f"{key}: {a!r} → {b!r}")
+    return out
+
+
+def uses_jax(config: TrainConfig) -> bool:
+    """Whether ``config`` runs on the jitted JAX path: backend ``jax`` and a spread pool."""
+    if config.backend != "jax":
+        return False
+    return config.resolve().family == "spread"
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+
+def _freeze(v: Any) -> Any:
+    if isinstance(v, list | tuple):
+        return tuple(_freeze(x) for x in v)
+    return v
+
+
+def _thaw(v: Any) -> Any:
+    if isinstance(v, tuple):
+        return [_thaw(x) for x in v]
+    return v

@@ -1,0 +1,59 @@
+"""The run folder (``--out``): the writability check, ``config.json``, and the refusal to start a
+run over somebody else's (another config, or checkpoints without ``--resume``).
+
+Shared by both loops; a folder holds ``config.json``, ``metrics.jsonl``
+(:mod:`jaxcl.training.runlog`) and ``checkpoints/`` (:mod:`jaxcl.training.checkpoint`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+from jaxcl.training.config import TrainConfig, config_differences
+
+
+def check_writable(out: Path) -> None:
+    """Creates ``out`` and checks a file can be written in it (``ValueError`` otherwise)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as err:
+        raise ValueError(f"--out {out}: not writable ({err.strerror or err})") from None
+    if not os.access(out, os.W_OK):
+        raise ValueError(f"--out {out}: not writable")
+
+
+def refuse_existing_run(out: Path, config: TrainConfig, steps: Sequence[int]) -> None:
+    """Never overwrite a user's run: ``ValueError`` if ``out/config.json`` holds another config, or
+    if ``steps`` (the checkpoints of the run to be started) is not empty. Shared by both paths."""
+    saved = None
+    cfg_path = Path(out) / "config.json"
+    if cfg_path.is_file():
+        try:
+            saved = json.loads(cfg_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            saved = None
+    diff = config_differences(saved, config) if isinstance(saved, dict) else []
+    if diff:
+        raise ValueError(
+            f"--out {out} holds a run with a different config ({'; '.join(diff)}); "
+            "refusing to overwrite it: use another --out"
+        )
+    if steps:
+        raise ValueError(
+            f"--out {out} already holds a run with checkpoints {list(steps)}; pass --resume "
+            "to continue it, or use another --out (nothing was deleted)"
+        )
+
+
+def write_config(out: Path, config: TrainConfig) -> None:
+    """Writes ``out/config.json`` atomically."""
+    path = Path(out) / "config.json"
+    tmp = path.with_name("config.json.tmp")
+    tmp.write_text(json.dumps(config.to_json(), indent=2) + "\n")
+    os.replace(tmp, path)

@@ -1,0 +1,49 @@
+"""How a training run is stopped early: :class:`StopSignals` (SIGTERM/SIGINT, honoured between
+episodes or chunks) and :class:`TrainingDiverged` (a non-finite loss or gradient).
+
+Shared by both loops. On a signal the running episode (host loop) or chunk (jitted loop) finishes,
+a checkpoint is saved and the run returns ``summary["stopped"] = "SIGTERM"``/``"SIGINT"``; a second
+signal gets the default behaviour (orbax saves are atomic, so the last checkpoint survives). On a
+non-finite update nothing more is saved: the last good checkpoint is left as it was.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or gradient became NaN/inf; the message names the update, the run stopped."""
+
+
+class StopSignals:
+    """SIGTERM/SIGINT → a flag, read between episodes (or chunks); a second signal gets the
+    default behaviour (checkpoints on disk stay valid). Installs only in the main thread; use as
+    a context manager around the loop."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def _on_signal(self, signum, frame) -> None:
+        self.signum = signum
+        signal.signal(
+            signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler
+        )
+
+    @property
+    def name(self) -> str | None:
+        """``"SIGTERM"``/``"SIGINT"`` once one arrived, else None."""
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        self._old = {}
