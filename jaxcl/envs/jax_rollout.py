@@ -56,7 +56,7 @@ import numpy as np
 from jax import lax
 
 from jaxcl.envs.jax_spread import ACT_DIM, ACT_HIGH, ACT_LOW, JaxSpread, SpreadParams
-from jaxcl.envs.rollout import Trajectories, _episode_seeds
+from jaxcl.envs.rollout import Trajectories, episode_seed_and_rng
 from jaxcl.metrics import DEFAULT_ALPHA, DEFAULT_THETA, DEFAULT_WEIGHTS, ComplexityScores
 from jaxcl.metrics.batched import batch_scores_minor
 from jaxcl.tasks import SpreadTask
@@ -249,7 +249,7 @@ def episode_seeds(seed: int, episodes: int) -> np.ndarray:
         raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
-    return np.array([_episode_seeds(int(seed), e)[0] for e in range(episodes)], np.int64)
+    return np.array([episode_seed_and_rng(int(seed), e)[0] for e in range(episodes)], np.int64)
 
 
 def _pool(tasks: Sequence[SpreadTask]) -> tuple[JaxSpread, SpreadParams, int]:

@@ -76,7 +76,9 @@ def random_policy(env: TaskEnv) -> Policy:
     return policy
 
 
-def _episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
+def episode_seed_and_rng(seed: int, episode: int) -> tuple[int, np.random.Generator]:
+    """Env reset seed and policy generator of rollout episode ``episode`` under ``seed``; shared
+    with :mod:`jaxcl.envs.jax_rollout`, so both backends give episode ``e`` the same seed."""
     env_ss, policy_ss = np.random.SeedSequence([seed, episode]).spawn(2)
     return int(env_ss.generate_state(1)[0]), np.random.default_rng(policy_ss)
 
@@ -140,7 +142,7 @@ def rollout(
     seeds = np.zeros(episodes, dtype=np.int64)
     try:
         for e in range(episodes):
-            seeds[e], rng = _episode_seeds(int(seed), e)
+            seeds[e], rng = episode_seed_and_rng(int(seed), e)
             obs, _ = env.reset(seed=int(seeds[e]))
             pos, alv = [env.positions()], [env.alive()]
             steps = 0
