@@ -18,23 +18,54 @@ from jaxcl.tables import format_table
 COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
 
 
+#: The arrays a trajectory file may hold; any other key is refused (a typo such as
+#: ``alive_mask`` would otherwise be ignored and every agent counted as alive).
+TRAJECTORY_KEYS = ("positions", "alive", "n_goals", "local_ratio")
+
+
 def load_trajectory_file(path: Path) -> dict[str, np.ndarray]:
     """Reads a ``.npz`` of recorded trajectories for :func:`score_file`.
 
     The file holds ``positions [B, T, N, D]`` and optionally ``alive [B, T, N]`` (bool),
-    ``n_goals`` and ``local_ratio`` (scalars or ``[B]``).
+    ``n_goals`` and ``local_ratio`` (scalars or ``[B]``); nothing else (:data:`TRAJECTORY_KEYS`).
+    Pickled objects are never loaded.
 
     Raises:
-        ValueError: the file is missing, unreadable, or lacks ``positions``.
+        ValueError: the path is missing or a directory, the file is not an ``.npz`` archive (a
+            ``.npy`` or a text file is named as such), it lacks ``positions``, or it holds a key
+            that is not a trajectory field (the message suggests the closest valid key).
     """
+    import difflib
+    import zipfile
+
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not a .npz file")
+    if not path.exists():
         raise ValueError(f"{path}: no such file")
+    with open(path, "rb") as fh:
+        head = fh.read(6)
+    if head == b"\x93NUMPY":
+        raise ValueError(
+            f"{path}: a .npy file holds one unnamed array; score needs a .npz with named arrays "
+            "(numpy.savez(path, positions=..., alive=...))"
+        )
+    if not zipfile.is_zipfile(path):
+        raise ValueError(
+            f"{path}: not a .npz archive (a .npz is a zip of .npy arrays, written by numpy.savez)"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except Exception as err:  # zipfile/pickle/format errors all mean "not a readable npz"
+    except Exception as err:  # a damaged archive, or object arrays (pickles are never loaded)
         raise ValueError(f"{path}: not a readable .npz file ({err})") from err
+    for key in arrays:
+        if key not in TRAJECTORY_KEYS:
+            close = difflib.get_close_matches(key, TRAJECTORY_KEYS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(
+                f"{path}: unknown key {key!r}{hint}; valid keys: {', '.join(TRAJECTORY_KEYS)}"
+            )
     if "positions" not in arrays:
         raise ValueError(f"{path}: missing key 'positions' (found: {sorted(arrays) or 'none'})")
     return arrays

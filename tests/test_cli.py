@@ -67,10 +67,14 @@ def _run(args):
     "make, expect",
     [
         (lambda d: d / "missing.npz", "no such file"),
-        (lambda d: _write(d / "x.npz", "not a zip"), "not a readable .npz"),
+        (lambda d: _write(d / "x.npz", "not a zip"), "not a .npz archive"),
         (
-            lambda d: np.savez(d / "k.npz", pos=np.zeros(3)) or d / "k.npz",
+            lambda d: np.savez(d / "k.npz", alive=np.ones(3, bool)) or d / "k.npz",
             "missing key 'positions'",
+        ),
+        (
+            lambda d: np.savez(d / "p.npz", pos=np.zeros(3)) or d / "p.npz",
+            "unknown key 'pos' (did you mean 'positions'?)",
         ),
         (
             lambda d: (

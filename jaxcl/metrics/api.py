@@ -99,7 +99,6 @@ def validate_inputs(positions, alive, n_goals, local_ratio, theta, alpha, weight
                 f"got {al.shape}"
             )
 
-    pos = pos.astype(np.float32, copy=False)
     # One pass over the data when everything is finite; the masked search only on failure.
     bad = np.zeros(0, bool) if np.isfinite(pos).all() else ~np.isfinite(pos).all(axis=-1) & al
     if bad.any():
@@ -108,6 +107,20 @@ def validate_inputs(positions, alive, n_goals, local_ratio, theta, alpha, weight
             f"positions: episode {ep} has a non-finite value at an alive slot "
             f"(t = {step}, agent = {agent})"
         )
+    if pos.dtype != np.float32 and pos.size:
+        # Finite in float64 but beyond float32 (e.g. 1e300) would become inf in the kernels.
+        f32_max = float(np.finfo(np.float32).max)
+        with np.errstate(invalid="ignore"):
+            big = (np.abs(pos) > f32_max).any(axis=-1) & al
+        if big.any():
+            ep, step, agent = (int(v) for v in np.argwhere(big)[0])
+            raise ValueError(
+                f"positions: episode {ep} has a value out of float32 range (|x| > {f32_max:.3g}) "
+                f"at an alive slot (t = {step}, agent = {agent})"
+            )
+    # Dead slots may hold anything: casting their huge values to inf must not warn.
+    with np.errstate(over="ignore", invalid="ignore"):
+        pos = pos.astype(np.float32, copy=False)
 
     ng = _per_episode("n_goals", n_goals, b)
     bad = ~np.isfinite(ng) | (ng < 1) | (ng != np.round(ng))
