@@ -61,7 +61,7 @@ def load_trajectory_file(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: not a readable .npz file ({err})") from err
     for key in arrays:
         if key not in TRAJECTORY_KEYS:
-            close = difflib.get_close_matches(key, TRAJECTORY_KEYS, n=1)
+            close = difflib.get_close_matches(key, TRAJECTORY_KEYS, n=1, cutoff=0.5)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ValueError(
                 f"{path}: unknown key {key!r}{hint}; valid keys: {', '.join(TRAJECTORY_KEYS)}"
