@@ -92,6 +92,19 @@ class MADDPGConfig:
     stored (choice: 1, the classic DDPG replay ratio)."""
     updates_per_round: int = 1
     """Gradient updates per round (choice: 1)."""
+    twin_critics: bool = False
+    """Two critics per slot; the TD target takes the smaller target value (clipped double Q,
+    TD3 / MATD3). The actor follows the first critic. Off = the paper's MADDPG."""
+    target_noise: float = 0.0
+    """Target-policy smoothing: std of the Gaussian noise added to the target actors' actions in
+    the TD target, as a fraction of the action half-range (TD3: 0.2). 0 = off (MADDPG)."""
+    target_noise_clip: float = 0.5
+    """Clip of that noise, same units (TD3: 0.5)."""
+    policy_delay: int = 1
+    """Actor and target-network updates every this many critic updates (TD3: 2). 1 = every
+    update (MADDPG)."""
+    critic_layer_norm: bool = False
+    """Layer norm after every hidden Dense layer of the critic (before the ReLU)."""
 
     def __post_init__(self) -> None:
         # A list would make the config unhashable (it is a static jit argument).
@@ -131,9 +144,12 @@ class MADDPGConfig:
             raise bad("learning_starts", f"expected >= batch_size = {self.batch_size}")
         if self.learning_starts > self.buffer_size:
             raise bad("learning_starts", f"expected <= buffer_size = {self.buffer_size}")
-        for name in ("update_every", "updates_per_round"):
+        for name in ("update_every", "updates_per_round", "policy_delay"):
             if getattr(self, name) < 1:
                 raise bad(name, "expected an integer >= 1")
+        for name in ("target_noise", "target_noise_clip"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise bad(name, "expected a finite value >= 0")
 
     # ---- constructors per family -------------------------------------------------------------
 
@@ -178,6 +194,11 @@ class MADDPGConfig:
     def critic_input_dim(self) -> int:
         """Critic input size ``N · (1 + O + A)`` (all agents' flags, observations and actions)."""
         return self.n_max * self.critic_slot_dim
+
+    @property
+    def n_critics(self) -> int:
+        """Critic heads per slot: 2 with :attr:`twin_critics`, else 1."""
+        return 2 if self.twin_critics else 1
 
     @property
     def act_scale(self) -> float:

@@ -71,19 +71,34 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Centralised action value ``[N · (1 + O + A)] → hidden… → 1`` (ReLU, linear output).
 
+    With ``n_heads = 2`` (twin critics, TD3) two independent MLPs of the same shape share the
+    input and the output is ``[..., 2]``; with one head it is ``[...]``.
+
     Attributes:
         hidden: hidden widths.
+        n_heads: independent value heads (1 or 2).
+        layer_norm: layer norm after each hidden Dense layer, before the ReLU.
     """
 
     hidden: Sequence[int]
+    n_heads: int = 1
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, joint: jax.Array) -> jax.Array:
-        """Maps ``[..., N·(1 + O + A)]`` joint inputs (see :func:`critic_input`) to ``[...]``."""
-        x = joint
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(1)(x)[..., 0]
+        """Maps ``[..., N·(1 + O + A)]`` joint inputs (see :func:`critic_input`) to ``[...]``
+        (one head) or ``[..., n_heads]``."""
+        heads = []
+        for h in range(self.n_heads):
+            x = joint
+            for k, width in enumerate(self.hidden):
+                x = nn.Dense(width, name=f"head{h}_dense{k}" if self.n_heads > 1 else None)(x)
+                if self.layer_norm:
+                    x = nn.LayerNorm()(x)
+                x = nn.relu(x)
+            name = f"head{h}_out" if self.n_heads > 1 else None
+            heads.append(nn.Dense(1, name=name)(x)[..., 0])
+        return heads[0] if self.n_heads == 1 else jnp.stack(heads, axis=-1)
 
 
 def critic_input(obs: jax.Array, actions: jax.Array, agent_mask: jax.Array) -> jax.Array:
@@ -117,9 +132,9 @@ class Networks(NamedTuple):
         actor_apply_preact: same, returning ``(actions, preact)``, both ``[B, N, A]``.
         critic_apply: ``(critic_params, joint [B, N, N·(1+O+A)]) -> q [B, N]``: slot i's critic
             ``Q_i`` applied to the joint input row ``joint[:, i]`` (the rows differ only where agent
-            i's action is replaced, as in the actor loss).
+            i's action is replaced, as in the actor loss). ``[B, N, 2]`` with twin critics.
         critic_apply_shared: ``(critic_params, joint [B, N·(1+O+A)]) -> q [B, N]``: every slot's
-            critic applied to the same joint input.
+            critic applied to the same joint input (``[B, N, 2]`` with twin critics).
     """
 
     actor: Actor
@@ -139,7 +154,11 @@ def make_networks(config: MADDPGConfig) -> Networks:
         act_low=config.act_low,
         act_high=config.act_high,
     )
-    critic = Critic(hidden=tuple(config.hidden))
+    critic = Critic(
+        hidden=tuple(config.hidden),
+        n_heads=config.n_critics,
+        layer_norm=config.critic_layer_norm,
+    )
     n = config.n_max
 
     def init(key: jax.Array) -> tuple[Params, Params]:

@@ -12,6 +12,12 @@ Per slot ``i`` (Lowe et al. 2017, eqs. 5–6, with per-agent rewards and termina
   action is replaced by its current policy's, the others keep the buffer's actions; ``u`` is the
   pre-tanh output (openai/maddpg's policy regulariser, ``c = actor_preact_reg``).
 
+Optional TD3 refinements (Fujimoto et al. 2018; MATD3, Ackermann et al. 2019), all off in the
+paper preset: **twin critics** (``Q_i^1, Q_i^2``; ``y_i = r_i + γ (1 − done_i) min_k Q'^k_i``, both
+heads regress on ``y_i``, the actor follows ``Q_i^1``), **target-policy smoothing**
+(``a'_j = clip(μ'_j(o'_j) + clip(ε, −c, c))``, ``ε ~ N(0, σ²)``, in action half-range units) and
+**delayed policy updates** (actors and all target networks move every ``policy_delay``-th update).
+
 Expectations are masked means over the batch: ``Σ_b where(mask_bi, ℓ_bi, 0) / max(Σ_b mask_bi, 1)``.
 The loss that is differentiated is the *sum* over slots of these per-slot means. Slot ``i``'s
 parameters enter only slot ``i``'s term, so each agent's gradient is exactly the gradient of its
@@ -55,8 +61,9 @@ class Losses(NamedTuple):
     """Pure loss closures from :func:`make_losses`.
 
     Attributes:
-        critic: ``(critic_params, target_actor_params, target_critic_params, batch) ->
-            (loss [], CriticAux)``.
+        critic: ``(critic_params, target_actor_params, target_critic_params, batch, key=None) ->
+            (loss [], CriticAux)``; ``key`` draws the target-policy smoothing noise (required
+            when ``config.target_noise > 0``).
         actor: ``(actor_params, critic_params, batch) -> (loss [], ActorAux)``.
     """
 
@@ -115,27 +122,45 @@ def make_losses(config: MADDPGConfig, networks: Networks) -> Losses:
     gamma = config.gamma
     reg = config.actor_preact_reg
     n = config.n_max
+    twin = config.twin_critics
+    noise_std = config.target_noise * config.act_scale
+    noise_clip = config.target_noise_clip * config.act_scale
 
     def critic_loss(
         critic_params: Params,
         target_actor_params: Params,
         target_critic_params: Params,
         batch: Batch,
+        key: jax.Array | None = None,
     ) -> tuple[jax.Array, CriticAux]:
         batch = sanitize_batch(batch)
         mask, next_mask = batch.agent_mask, batch.next_agent_mask  # [B, N] bool
         # a'_j = μ'_j(o'_j); critic_input zeroes (and flags) slots absent at o'.
         next_act = networks.actor_apply(target_actor_params, batch.next_obs)  # [B, N, A]
+        if noise_std > 0:
+            if key is None:
+                raise ValueError("critic loss: target_noise > 0 needs a key")
+            eps = noise_std * jax.random.normal(key, next_act.shape, next_act.dtype)
+            eps = jnp.clip(eps, -noise_clip, noise_clip)
+            next_act = jnp.clip(next_act + eps, config.act_low, config.act_high)  # [B, N, A]
         next_joint = critic_input(batch.next_obs, next_act, next_mask)  # [B, D]
         # Every slot's critic sees the same joint input.
-        q_next = networks.critic_apply_shared(target_critic_params, next_joint)  # [B, N]
+        q_next = networks.critic_apply_shared(target_critic_params, next_joint)  # [B, N(, 2)]
+        if twin:
+            q_next = jnp.min(q_next, axis=-1)  # [B, N]: clipped double Q
         not_done = 1.0 - batch.done.astype(jnp.float32)  # [B, N]
         # y_i = r_i + γ (1 − done_i) Q'_i(x', a'); constant w.r.t. φ.
         target = jax.lax.stop_gradient(batch.rewards + gamma * not_done * q_next)  # [B, N]
 
         joint = critic_input(batch.obs, batch.actions, mask)  # [B, D]
-        q = networks.critic_apply_shared(critic_params, joint)  # [B, N]
-        per_slot = _masked_mean_per_slot(jnp.square(q - target), mask)  # [N]
+        q = networks.critic_apply_shared(critic_params, joint)  # [B, N] / [B, N, 2]
+        if twin:
+            # Both heads regress on the same target: the sum of the two per-head MSEs.
+            sq = jnp.sum(jnp.square(q - target[..., None]), axis=-1)  # [B, N]
+            q = q[..., 0]  # [B, N]: the head the actor follows, for the diagnostics
+        else:
+            sq = jnp.square(q - target)  # [B, N]
+        per_slot = _masked_mean_per_slot(sq, mask)  # [N]
         aux = CriticAux(
             loss_per_slot=per_slot,
             q_mean=_masked_mean_per_slot(q, mask),
@@ -157,7 +182,9 @@ def make_losses(config: MADDPGConfig, networks: Networks) -> Losses:
         obs = jnp.broadcast_to(batch.obs[:, None], (b, n, *batch.obs.shape[1:]))  # [B, N, N, O]
         row_mask = jnp.broadcast_to(mask[:, None], (b, n, n))  # [B, N, N]
         joint = critic_input(obs, acts, row_mask)  # [B, N, D]
-        q = networks.critic_apply(critic_params, joint)  # [B, N]
+        q = networks.critic_apply(critic_params, joint)  # [B, N] / [B, N, 2]
+        if twin:
+            q = q[..., 0]  # the actor follows the first critic (TD3)
         q_term = _masked_mean_per_slot(-q, mask)  # [N]
         reg_term = _masked_mean_per_slot(jnp.mean(jnp.square(preact), axis=-1), mask)  # [N]
         per_slot = q_term + reg * reg_term  # [N]
@@ -216,23 +243,31 @@ def make_update(
 
     Returns:
         ``update``; its inputs are ``state`` (:class:`MADDPGState`), ``batch`` (:class:`Batch`,
-        shapes from the config, any ``B``), ``key`` (a typed key; reserved — the MADDPG update
-        is deterministic). It compiles once per batch size, whatever the task's agent count.
+        shapes from the config, any ``B``), ``key`` (a typed key, used only for target-policy
+        smoothing: with ``target_noise = 0`` the update is deterministic). It compiles once per
+        batch size, whatever the task's agent count.
     """
     nets = make_networks(config) if networks is None else networks
     losses = make_losses(config, nets)
     actor_tx, critic_tx = make_optimizers(config)
     tau = config.tau
+    delay = config.policy_delay
 
     def update(
         state: MADDPGState, batch: Batch, key: jax.Array
     ) -> tuple[MADDPGState, UpdateMetrics]:
-        del key  # deterministic update; the argument keeps one signature for every path
+        # The key only draws target-policy smoothing noise; fold it so that a caller that also
+        # sampled the batch with it gets independent noise.
+        noise_key = jax.random.fold_in(key, 0x7D3)
         batch = Batch(*(jnp.asarray(x) for x in batch))
         active = jnp.any(batch.agent_mask, axis=0)  # [N] slot has a real sample
 
         (c_loss, c_aux), c_grads = jax.value_and_grad(losses.critic, has_aux=True)(
-            state.critic_params, state.target_actor_params, state.target_critic_params, batch
+            state.critic_params,
+            state.target_actor_params,
+            state.target_critic_params,
+            batch,
+            noise_key,
         )
         c_upd, c_opt = jax.vmap(critic_tx.update)(
             c_grads, state.critic_opt_state, state.critic_params
@@ -244,12 +279,25 @@ def make_update(
         )
         a_upd, a_opt = jax.vmap(actor_tx.update)(a_grads, state.actor_opt_state, state.actor_params)
         actor_params = optax.apply_updates(state.actor_params, a_upd)
+        target_actor = soft_update(state.target_actor_params, actor_params, tau)
+        target_critic = soft_update(state.target_critic_params, critic_params, tau)
+        if delay > 1:
+            # TD3: actors and targets move on every delay-th update only (counted by state.step).
+            policy_turn = state.step % delay == 0
+
+            def turn(new_tree, old_tree):
+                return jax.tree.map(lambda a, b: jnp.where(policy_turn, a, b), new_tree, old_tree)
+
+            actor_params = turn(actor_params, state.actor_params)
+            a_opt = turn(a_opt, state.actor_opt_state)
+            target_actor = turn(target_actor, state.target_actor_params)
+            target_critic = turn(target_critic, state.target_critic_params)
 
         new = MADDPGState(
             actor_params=actor_params,
             critic_params=critic_params,
-            target_actor_params=soft_update(state.target_actor_params, actor_params, tau),
-            target_critic_params=soft_update(state.target_critic_params, critic_params, tau),
+            target_actor_params=target_actor,
+            target_critic_params=target_critic,
             actor_opt_state=a_opt,
             critic_opt_state=c_opt,
             step=state.step,
