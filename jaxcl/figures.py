@@ -1,7 +1,8 @@
 """Figures of the paper, drawn from the files the runs wrote (matplotlib, Agg; no pyplot state).
 
 * :func:`learning_curves` — target return vs environment steps per strategy, mean ± 95 % CI over
-  seeds (from each seed's ``metrics.jsonl`` ``eval`` records of the target).
+  seeds (from each seed's ``metrics.jsonl`` ``eval`` records of the target; ``metrics.jsonl.gz``
+  is read in its place when only that exists).
 * :func:`progression_heatmap` — pool task × training time, colour = evaluated success rate
   (mean over seeds), one panel per strategy.
 * :func:`validation_scatter` — complexity vs random-policy difficulty per family, ρ in the title
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcl.compare import mean_ci
-from jaxcl.training.runlog import read_jsonl
+from jaxcl.training.runlog import log_exists, read_jsonl
 
 #: Points of the common env-step grid the seeds' curves are interpolated onto.
 GRID_POINTS = 25
@@ -40,7 +41,7 @@ def _save(fig, path: str | Path, **kwargs) -> Path:
 
 
 def _seed_dirs(strategy_dir: Path) -> list[Path]:
-    return sorted(p for p in Path(strategy_dir).glob("seed*") if (p / "metrics.jsonl").exists())
+    return sorted(p for p in Path(strategy_dir).glob("seed*") if log_exists(p / "metrics.jsonl"))
 
 
 def _target_curve(run_dir: Path, target: str) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,9 @@
 """The run log: ``DIR/metrics.jsonl`` (always) and, optionally, Weights & Biases.
 
 Every record is one JSON object per line, flushed as it is written, so a killed run keeps
-everything it logged.
+everything it logged. The trainers always write plain ``metrics.jsonl`` (a resume rewrites and
+appends to it); the readers (:func:`read_jsonl`, :func:`log_exists`) also take a gzipped
+``metrics.jsonl.gz`` in its place, the form the committed result folders are stored in.
 
 ``wandb`` is an optional extra (``pip install jaxcl[wandb]``) and imported lazily; when it is
 missing, when there is no API key (then ``WANDB_MODE=offline`` is set and a local offline run is
@@ -35,6 +37,7 @@ checkpoint (:func:`precedes_checkpoint`), so it reads like the log of an uninter
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -60,10 +63,32 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def stored_path(path: str | Path) -> Path:
+    """Where the log ``path`` is stored: ``path`` itself, or ``path.gz`` when only that exists
+    (committed result folders carry ``metrics.jsonl.gz``)."""
+    path = Path(path)
+    gz = path.with_name(path.name + ".gz")
+    return gz if not path.exists() and gz.exists() else path
+
+
+def log_exists(path: str | Path) -> bool:
+    """Whether the log ``path`` exists, plain or as ``path.gz``."""
+    return stored_path(path).is_file()
+
+
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
-    """All records of a ``metrics.jsonl`` (a torn last line from a kill is skipped)."""
+    """All records of a ``metrics.jsonl`` (a torn last line from a kill is skipped).
+
+    Reads ``path.gz`` (gzip) transparently when ``path`` is absent.
+    """
+    stored = stored_path(path)
+    if stored != Path(path):  # only the gzipped copy exists
+        with gzip.open(stored, "rt", encoding="utf-8") as f:
+            text = f.read()
+    else:
+        text = stored.read_text()
     records = []
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         if not line.strip():
             continue
         try:
