@@ -6,6 +6,10 @@ unknown task) are raised as ``ValueError``/``OSError`` by the library and printe
 on stderr with a non-zero exit, never as a traceback. The work and the text each command prints
 live with their owners: :mod:`jaxcl.score`, :mod:`jaxcl.validation`, :mod:`jaxcl.reproduce`,
 :mod:`jaxcl.training` and :mod:`jaxcl.compare`.
+
+tyro keeps the line breaks of a multi-line field docstring (the indented continuation lines
+become hard breaks in ``--help``), so every field docstring is one line; longer explanations
+live in the subcommand's docstring, which tyro re-wraps.
 """
 
 from __future__ import annotations
@@ -20,6 +24,12 @@ import tyro
 
 #: Exit status for errors the user can fix (bad input, missing file).
 EXIT_USER_ERROR = 2
+
+#: First paragraph of ``jaxcl --help``: what the tool does, in one line.
+DESCRIPTION = (
+    "jaxcl — measure how hard a multi-agent coordination task is (graph-based complexity "
+    "C = 0.4·H + 0.3·I + 0.3·O) and order MADDPG curricula by it."
+)
 
 #: ``jaxcl train`` flags that override a MADDPGConfig field (None = the preset's value).
 _MADDPG_FLAGS = (
@@ -36,21 +46,24 @@ _MADDPG_FLAGS = (
 @dataclasses.dataclass(frozen=True)
 class Score:
     """Score recorded trajectories (TRAJ.npz), or every task of a suite (--suite: random-policy
-    rollouts, table sorted by combined complexity), with the coordination-complexity metric."""
+    rollouts, table sorted by combined complexity), with the coordination-complexity metric.
+    Backends: jax rolls spread tasks out and scores them in one compiled JAX program, pettingzoo
+    uses the real PettingZoo envs; MultiWalker always runs on PettingZoo.
+
+    Example: jaxcl score --suite spread-validation --episodes 20
+    """
 
     traj: Annotated[Path | None, tyro.conf.Positional] = None
     """.npz with positions [B,T,N,D] and optional alive [B,T,N], n_goals, local_ratio."""
     suite: str | None = None
-    """Instead of a file: a built-in suite name or a suite TOML path; every task is rolled out
-    with a uniform-random policy and scored."""
+    """Instead of a file: a built-in suite name or suite TOML path, rolled out at random."""
     episodes: int = 20
     """Random-policy episodes per task (with --suite)."""
     seed: int = 0
     """Rollout seed (with --suite)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
-    """Rollouts (with --suite): jax = spread tasks rolled out and scored in one compiled JAX
-    program; pettingzoo = the real PettingZoo envs. MultiWalker always runs on PettingZoo."""
-    n_goals: float | None = None
+    """Rollouts with --suite: the JAX Simple Spread or the real PettingZoo envs."""
+    n_goals: int | None = None
     """Goal count (overrides the file's n_goals)."""
     local_ratio: float | None = None
     """Local cooperation ratio in [0, 1] (overrides the file's local_ratio)."""
@@ -90,7 +103,10 @@ class Score:
 class Validate:
     """Validate the metric on a suite (the paper's Table I): Spearman rho of complexity against
     random-policy difficulty, per family, with permutation p-values, bootstrap CIs and a
-    leave-one-out held-out rho of fitted weights."""
+    leave-one-out held-out rho of fitted weights. Backends as for score.
+
+    Example: jaxcl validate --suite multiwalker-validation --episodes 20 --out runs/validate
+    """
 
     suite: str = "spread-validation"
     """Built-in suite name or suite TOML path."""
@@ -107,8 +123,7 @@ class Validate:
     bootstrap: int = 2000
     """Bootstrap resamples per confidence interval."""
     backend: Literal["jax", "pettingzoo"] = "jax"
-    """Rollouts: jax = spread tasks rolled out and scored in one compiled JAX program;
-    pettingzoo = the real PettingZoo envs. MultiWalker always runs on PettingZoo."""
+    """Rollouts: the JAX Simple Spread or the real PettingZoo envs (MultiWalker: always)."""
 
     def run(self) -> int:
         from jaxcl.validation.report import validation_text
@@ -134,25 +149,28 @@ class Validate:
 class Reproduce:
     """Run the whole pipeline — score the curriculum pools, validate the metric on both
     validation suites, compare curriculum strategies with MADDPG, draw the figures — and write
-    DIR/report.md. With no flags: the quick size (about a minute on 2 CPU cores)."""
+    DIR/report.md. --size quick (the default): small but real sizes, a pipeline check (a few
+    minutes on 2 CPU cores, jax backend); --size full: the paper-size protocol (50 episodes per
+    task, both pools, 3 seeds, 60k env steps per run, timeout 300: many hours on a CPU). Backend
+    jax: spread scoring and MADDPG training on the JAX Simple Spread (MultiWalker always on
+    PettingZoo); pettingzoo: everything on the real PettingZoo envs.
 
-    quick: bool = True
-    """Small but real sizes (about a minute on 2 CPU cores, jax backend). This is the default."""
-    full: bool = False
-    """Paper-size protocol (50 episodes per task, both pools, 3 seeds, 60k env steps per run,
-    timeout 300: many hours on a CPU); overrides --quick."""
+    Example: jaxcl reproduce --size quick --out runs/reproduce
+    """
+
+    size: Literal["quick", "full"] = "quick"
+    """quick: a pipeline check in minutes; full: the paper-size protocol (hours)."""
     out: Path = Path("runs/reproduce")
     """Output directory."""
     seed: int = 0
     """Seed of every rollout and statistic."""
     backend: Literal["jax", "pettingzoo"] = "jax"
-    """jax: spread scoring and MADDPG training run on the JAX Simple Spread (MultiWalker always on
-    PettingZoo); pettingzoo: everything on the real PettingZoo envs."""
+    """Spread on the JAX Simple Spread, or everything on the real PettingZoo envs."""
 
     def run(self) -> int:
-        from jaxcl.reproduce import FULL, QUICK, reproduce
+        from jaxcl.reproduce import SIZES, reproduce
 
-        reproduce(self.out, FULL if self.full else QUICK, self.seed, self.backend)
+        reproduce(self.out, SIZES[self.size], self.seed, self.backend)
         return 0
 
 
@@ -160,7 +178,12 @@ class Reproduce:
 class Train:
     """Train MADDPG on one task (the one-task pool of the curriculum loop, strategy "target"):
     DIR/config.json, DIR/metrics.jsonl, DIR/checkpoints/. SIGTERM/SIGINT save a checkpoint and
-    exit 143/130; --resume continues from the newest readable checkpoint."""
+    exit 143/130; --resume continues from the newest readable checkpoint. Backend jax: a spread
+    task trains in one jitted program on the JAX Simple Spread; pettingzoo: the host loop on the
+    real mpe2 env. MultiWalker always uses the host loop.
+
+    Example: jaxcl train --task spread-n2-m2-lr0.5 --env-steps 40000 --out runs/train
+    """
 
     task: str
     """Task name (built-in suites, or --suite)."""
@@ -205,8 +228,7 @@ class Train:
     critic_lr: float | None = None
     """Critic Adam learning rate (default 1e-3)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
-    """jax: a spread task trains in one jitted program on the JAX Simple Spread; pettingzoo: the
-    host loop on the real mpe2 env. MultiWalker always uses the host loop."""
+    """jax: one jitted program on the JAX Simple Spread; pettingzoo: the host loop on mpe2."""
 
     def config(self):
         from jaxcl.training import TrainConfig
@@ -250,13 +272,19 @@ class Train:
 class Curriculum:
     """Train MADDPG through a task pool with one curriculum strategy, one run per seed, the same
     environment-step budget for every strategy; writes DIR/seed<s>/ runs, DIR/pool_scores.json and
-    DIR/summary.json (per seed and mean / 95 % CI over seeds)."""
+    DIR/summary.json (per seed and mean / 95 % CI over seeds). Strategies: complexity (ascending
+    C), parameter (ascending agent count), reverse (descending C), random (a uniform-random task
+    per episode), target (the target only). Backend jax: a spread pool's seeds train together in
+    one jitted program (vmap over seeds; --jobs unused); pettingzoo: one host-loop run per seed on
+    the real envs. MultiWalker always uses PettingZoo.
+
+    Example: jaxcl curriculum --strategy complexity --seeds 0,1,2 --out runs/curriculum
+    """
 
     pool: str = "spread-curriculum"
     """Built-in suite name or suite TOML path; its last task is the target."""
     strategy: Literal["complexity", "parameter", "reverse", "random", "target"] = "complexity"
-    """Ordering: ascending C, ascending agent count, descending C, uniform random per episode, or
-    the target only."""
+    """Task ordering (see above)."""
     seeds: str = "0,1,2"
     """Comma-separated seeds, one training run each."""
     budget_steps: int = 20000
@@ -282,9 +310,7 @@ class Curriculum:
     resume: bool = False
     """Resume each seed's run from its newest checkpoint (the budget may grow)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
-    """jax: a spread pool's seeds train together in one jitted program (vmap over seeds; --jobs
-    unused); pettingzoo: one host-loop run per seed on the real envs. MultiWalker always uses
-    PettingZoo."""
+    """jax: all seeds in one jitted program; pettingzoo: one host-loop run per seed."""
 
     def run(self) -> int:
         from jaxcl.compare import ComparisonConfig, comparison_text, run_comparison
@@ -333,7 +359,7 @@ SUBCOMMANDS: dict[str, type] = {
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jaxcl`` console script; returns the exit status."""
     cmd = tyro.extras.subcommand_cli_from_dict(
-        SUBCOMMANDS, prog="jaxcl", description=__doc__.splitlines()[0], args=argv
+        SUBCOMMANDS, prog="jaxcl", description=DESCRIPTION, args=argv
     )
     try:
         return int(cmd.run() or 0)

@@ -7,7 +7,7 @@ Stages (each writes under ``DIR``):
 2. ``table1/<family>/`` — validate the metric on both validation suites (the paper's Table I).
 3. ``curriculum/<pool>/<strategy>/`` — the curriculum comparison (Tables II–III): every
    strategy trained with MADDPG under the same env-step budget, evaluated on the target
-   (``jaxcl.compare``); ``--quick`` runs the spread pool only, one seed, a small budget.
+   (``jaxcl.compare``); ``--size quick`` runs the spread pool only, one seed, a small budget.
 4. ``figures/`` — learning curves, progression heatmaps, the validation scatter.
 5. ``report.md`` — what was run, with links and the headline numbers.
 """
@@ -60,6 +60,8 @@ FULL = ReproduceSize(
     curriculum_eval_every=50,
     curriculum_eval_episodes=10,
 )
+#: ``jaxcl reproduce --size`` -> size.
+SIZES = {"quick": QUICK, "full": FULL}
 STRATEGY_ORDER = ("complexity", "parameter", "random", "reverse", "target")
 
 POOLS = ("spread-curriculum", "multiwalker-curriculum")
@@ -269,7 +271,7 @@ def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> 
         lines += [
             "At the quick size every run is far too short for MADDPG to learn these tasks "
             "(a few thousand env steps, one seed): this checks that the pipeline runs end to "
-            "end; `jaxcl reproduce --full` and `experiments/` hold the real comparison.",
+            "end; `jaxcl reproduce --size full` and `experiments/` hold the real comparison.",
             "",
         ]
     return "\n".join(lines)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 import subprocess
 import sys
 
@@ -165,3 +166,41 @@ def test_unknown_backend_is_refused(tmp_path):
     res = _run(["score", "--suite", "spread-validation", "--backend", "gpu"])
     assert res.returncode == 2
     assert "--backend" in res.stderr and "Traceback" not in res.stderr
+
+
+def _parse(args):
+    import tyro
+
+    from jaxcl.cli import SUBCOMMANDS
+
+    return tyro.extras.subcommand_cli_from_dict(SUBCOMMANDS, args=args)
+
+
+def test_reproduce_size_is_one_choice():
+    from jaxcl.reproduce import FULL, QUICK, SIZES
+
+    assert _parse(["reproduce"]).size == "quick"  # the default
+    assert _parse(["reproduce", "--size", "full"]).size == "full"
+    assert SIZES == {"quick": QUICK, "full": FULL}
+    for old in ("--full", "--quick"):  # the two booleans are gone
+        with pytest.raises(SystemExit):
+            _parse(["reproduce", old])
+
+
+def test_n_goals_is_an_integer():
+    assert _parse(["score", "t.npz", "--n-goals", "2"]).n_goals == 2
+    with pytest.raises(SystemExit):
+        _parse(["score", "t.npz", "--n-goals", "1.5"])
+
+
+def test_help_says_what_the_tool_does_and_shows_examples():
+    res = subprocess.run(
+        [sys.executable, "-m", "jaxcl.cli", "--help"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "COLUMNS": "100"},
+    )
+    assert res.returncode == 0
+    assert "measure how hard a multi-agent coordination task is" in res.stdout
+    for cmd in ("score", "validate", "reproduce", "train", "curriculum"):
+        assert f"Example: jaxcl {cmd} " in res.stdout
