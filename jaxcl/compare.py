@@ -11,8 +11,10 @@ and on every pool task, and writes ``DIR/summary.json``:
   rate (fraction of pool tasks whose evaluated success rate exceeded the threshold at some
   evaluation — strict ``>``, as the advance rule), how far the scheduler got through its order,
   and the advance events;
-* aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a Student-t
-  95 % CI of each number.
+* aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a 95 % CI
+  of each number — Wilson score for the rates (success, completion, progress: they stay in
+  [0, 1]), Student-t over seeds for the rest; each says which in ``"ci_method"``
+  (:mod:`jaxcl.intervals`).
 
 :func:`comparison_markdown` and :func:`comparison_text` lay the aggregates out as a markdown table
 (several strategies) and as the console table of ``jaxcl curriculum`` (one strategy).
@@ -32,21 +34,16 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
+from jaxcl.intervals import mean_ci, rate_ci
 from jaxcl.tables import fmt_number, format_table
 from jaxcl.tasks import load_suite
 from jaxcl.training import TrainConfig, read_jsonl, train, train_group, uses_jax
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
 
-#: Two-sided 95 % Student-t critical values t_{0.975, df} for df = 1..30 (beyond: 1.96).
-_T975 = (
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-)  # fmt: skip
+#: Per-seed numbers that are rates of Bernoulli outcomes (Wilson CI); the rest get a t CI.
+RATES = ("final_success", "completion_rate", "sequence_progress")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +184,9 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
         "scheduler": dataclasses.asdict(cfg.scheduler),
         "maddpg_overrides": dict(cfg.maddpg),
         "complexity": dict(zip(names, complexity, strict=True)),
+        "timeout_steps_to_target": timeout_steps_to_target(
+            order, {t.name: t.max_cycles for t in suite.tasks}, cfg.scheduler.timeout, cfg.strategy
+        ),
         "per_seed": per_seed,
         "aggregate": aggregate(per_seed),
         "wall_s": time.perf_counter() - t0,
@@ -233,26 +233,50 @@ def summarize_run(
         ],
         "episodes": len(episodes),
         "env_steps": int(episodes[-1]["env_steps"]) if episodes else 0,
+        # Bernoulli outcomes behind each rate, for its Wilson interval.
+        "trials": {
+            "final_success": final.get("episodes"),
+            "completion_rate": len(pool_names),
+            "sequence_progress": len(pool_names),
+        },
     }
 
 
-def mean_ci(values: Sequence[float | None]) -> dict:
-    """Mean, sample std and Student-t 95 % CI of the non-None values (``n`` = how many)."""
-    v = np.array([x for x in values if x is not None], dtype=np.float64)
-    n = len(v)
-    if n == 0:
-        return {"n": 0, "mean": None, "std": None, "ci95": [None, None]}
-    mean = float(v.mean())
-    if n == 1:
-        return {"n": 1, "mean": mean, "std": None, "ci95": [None, None]}
-    std = float(v.std(ddof=1))
-    half = (_T975[n - 2] if n - 1 <= len(_T975) else 1.96) * std / math.sqrt(n)
-    return {"n": n, "mean": mean, "std": std, "ci95": [mean - half, mean + half]}
+def timeout_steps_to_target(
+    order: Sequence[str], max_cycles: Mapping[str, int], timeout: int, strategy: str
+) -> int | None:
+    """Env steps a sequential curriculum spends before the target when it advances only by
+    timeout: ``sum(timeout * max_cycles)`` over the tasks before the target (full-length
+    episodes). A budget below it never reaches the target unless some task passes the threshold.
+    None for ``random`` and ``target`` (no sequence to walk through)."""
+    if strategy in ("random", "target"):
+        return None
+    return int(sum(timeout * max_cycles[name] for name in order[:-1]))
+
+
+def seed_progress(row: Mapping, order: Sequence[str], strategy: str) -> str:
+    """How far one seed got, e.g. ``task 2 of 6 (spread-n2-m1-lr0.5), advanced 1 by threshold,
+    0 by timeout`` (``random``: how many pool tasks it trained on)."""
+    adv = row.get("advances") or []
+    by = {r: sum(a["reason"] == r for a in adv) for r in ("threshold", "timeout")}
+    if strategy == "random":
+        trained = round(row["sequence_progress"] * len(order))
+        return f"trained on {trained} of {len(order)} pool tasks (uniform random per episode)"
+    current = adv[-1]["to_task"] if adv else order[0]
+    where = order.index(current) + 1 if current in order else len(adv) + 1
+    return (
+        f"task {where} of {len(order)} ({current}), advanced {by['threshold']} by threshold, "
+        f"{by['timeout']} by timeout"
+    )
 
 
 def aggregate(per_seed: Sequence[Mapping]) -> dict:
-    """:func:`mean_ci` of each per-seed number; ``reached_threshold`` counts seeds that got there.
+    """The mean and 95 % CI over seeds of each per-seed number; ``reached_threshold`` counts
+    seeds that got there.
 
+    Rates (:data:`RATES`) get :func:`~jaxcl.intervals.rate_ci` (Wilson, pooled over each seed's
+    ``trials``; clipped Student-t for rows without them), the rest
+    :func:`~jaxcl.intervals.mean_ci` (Student-t); each entry names its ``ci_method``.
     ``final_return.std`` is the stability (std of the final return across seeds).
     """
     keys = (
@@ -264,7 +288,12 @@ def aggregate(per_seed: Sequence[Mapping]) -> dict:
         "completion_rate",
         "sequence_progress",
     )
-    out = {k: mean_ci([row.get(k) for row in per_seed]) for k in keys}
+    out = {
+        k: rate_ci([r.get(k) for r in per_seed], [(r.get("trials") or {}).get(k) for r in per_seed])
+        if k in RATES
+        else mean_ci([r.get(k) for r in per_seed])
+        for k in keys
+    }
     out["reached_threshold"] = sum(row.get("steps_to_threshold") is not None for row in per_seed)
     out["seeds"] = len(per_seed)
     return out
@@ -287,9 +316,12 @@ __all__ = [
     "comparison_markdown",
     "mean_ci",
     "pool_scores",
+    "rate_ci",
     "run_comparison",
     "run_strategies",
+    "seed_progress",
     "summarize_run",
+    "timeout_steps_to_target",
 ]
 
 
@@ -343,7 +375,9 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
     lines = [
         f"Pool `{first['pool']}`, target `{first['target']}`, budget {first['budget_steps']} env "
         f"steps per seed, seeds {first['seeds']}; threshold {first['threshold']} (window "
-        f"{first['scheduler']['window']}, timeout {first['scheduler']['timeout']} episodes).",
+        f"{first['scheduler']['window']}, timeout {first['scheduler']['timeout']} episodes). "
+        f"95 % CIs: {_ci_methods(first)}.",
+        *[f"\n{w}" for s in summaries if (w := budget_warning(s))],
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -365,9 +399,32 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _ci_methods(summary: Mapping) -> str:
+    agg = summary["aggregate"]
+    rate = agg["final_success"].get("ci_method", "student-t")
+    rest = agg["final_return"].get("ci_method", "student-t")
+    return f"rates (success, completion) {rate}, returns and steps {rest} over seeds"
+
+
+def budget_warning(summary: Mapping) -> str | None:
+    """The sentence saying that the budget cannot reach the target by timeouts alone, or None."""
+    need = summary.get("timeout_steps_to_target")
+    if need is None or summary["budget_steps"] >= need:
+        return None
+    timeout = summary["scheduler"]["timeout"]
+    return (
+        f"{summary['strategy']}: the budget cannot reach the target at this timeout "
+        f"({summary['budget_steps']} env steps < {need} = {len(summary['order']) - 1} tasks "
+        f"before the target × timeout {timeout} episodes × episode length): a curriculum that "
+        f"only advances by timeout never trains on the target."
+    )
+
+
 def comparison_text(summary: Mapping) -> str:
     """The console form of one strategy's :func:`run_comparison` result (what ``jaxcl curriculum``
-    prints): the backend, the order, and a table of the aggregates (mean [95 % CI] over seeds)."""
+    prints): the backend, the order, how far each seed got (:func:`seed_progress`), a budget
+    warning (:func:`budget_warning`) and a table of the aggregates (mean [95 % CI] over seeds,
+    with the CI method)."""
     agg = summary["aggregate"]
 
     def ci(d):
@@ -385,9 +442,16 @@ def comparison_text(summary: Mapping) -> str:
     ]
     if agg["final_displacement"]["mean"] is not None:
         rows.insert(2, ["final package displacement", ci(agg["final_displacement"])])
+    order, strategy = summary["order"], summary["strategy"]
     lines = [
         f"backend {summary['backend']}",
-        f"{summary['pool']} / {summary['strategy']}: order {' -> '.join(summary['order'])}",
+        f"{summary['pool']} / {strategy}: order {' -> '.join(order)}",
+        *[
+            f"seed {seed}: {seed_progress(row, order, strategy)}"
+            for seed, row in zip(summary["seeds"], summary["per_seed"], strict=True)
+        ],
+        *([w] if (w := budget_warning(summary)) else []),
         format_table(["measure", "mean [95% CI] over seeds"], rows),
+        f"95% CI: {_ci_methods(summary)}.",
     ]
     return "\n".join(lines)

@@ -12,9 +12,12 @@ Shape legend: ``S`` seeds, ``N`` agent slots, ``O`` slot observation, ``A`` acti
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 from collections.abc import Sequence
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +28,8 @@ from jaxcl.envs.jax_spread import JaxSpread
 from jaxcl.envs.reference import EpisodeStats, evaluate_policy, summarize_episodes
 from jaxcl.maddpg import MADDPGConfig, make_networks
 from jaxcl.tasks import SpreadTask
+from jaxcl.training.checkpoint import CheckpointStore, DamagedStep
+from jaxcl.training.config import TrainConfig
 
 #: The reference policies every learning result is reported against, weakest first.
 CEILINGS = ("random", "greedy", "braking", "assignment")
@@ -117,3 +122,141 @@ def evaluate_actor(
             if "random" in ref and "assignment" in ref:
                 row["gap_closed"] = gap_closed(row["return_mean"], ref["random"], ref["assignment"])
     return rows
+
+
+class RunPolicy(NamedTuple):
+    """A saved run's deterministic policy (:func:`load_policy`)."""
+
+    config: TrainConfig
+    maddpg: MADDPGConfig
+    l_max: int
+    actor_params: Any  # leaves [N, ...]
+    step: int  # the checkpoint's step (episodes done)
+    verified: bool  # the step matched its sha256 manifest (False: it had none)
+
+
+def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
+    """The actors of a training run's checkpoint (newest, or ``step``), for evaluation.
+
+    Works for ``jaxcl train`` folders of both backends and for a seed folder of a ``jaxcl
+    curriculum`` comparison (``D/seed<s>``, whose JAX-path checkpoints live in ``D/checkpoints``).
+    The step is checked against its sha256 manifest first; nothing is written.
+
+    Raises:
+        ValueError: no ``config.json``, no checkpoint (or not ``step``), a damaged step, or a
+            MultiWalker run (evaluation runs on the JAX Simple Spread only).
+    """
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise ValueError(f"{run_dir}: no config.json (not a jaxcl training run folder)")
+    saved = json.loads(cfg_path.read_text())
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    config = TrainConfig(**{k: v for k, v in saved.items() if k in names})
+    run = config.resolve()
+    if run.family != "spread":
+        raise ValueError(f"{run_dir}: evaluate runs spread tasks only, this run is {run.family}")
+    ckpt = run_dir / "checkpoints"
+    if not ckpt.is_dir() and (run_dir.parent / "checkpoints").is_dir():
+        ckpt = run_dir.parent / "checkpoints"  # a seed of a JAX-path comparison group
+    store = CheckpointStore(ckpt)
+    steps = store.steps() if ckpt.is_dir() else []
+    if not steps:
+        raise ValueError(f"{run_dir}: no checkpoint to evaluate in {ckpt}")
+    if step is None:
+        step = steps[-1]
+    elif step not in steps:
+        raise ValueError(f"--step: {step} is not a checkpoint of {run_dir}; available: {steps}")
+    try:
+        verified = store.verify(step)
+    except DamagedStep as err:
+        raise ValueError(f"{ckpt / str(step)}: damaged checkpoint ({err})") from None
+    import orbax.checkpoint as ocp
+
+    out = store.manager.restore(
+        int(step),
+        args=ocp.args.Composite(learner=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),
+    )
+    learner, meta = out["learner"], dict(out["meta"])
+    if meta.get("backend") == "jax":
+        outs = [str(Path(c["out"])) for c in meta.get("configs", [])]
+        index = outs.index(str(run_dir)) if str(run_dir) in outs else 0
+        actors = jax.tree.map(lambda x: x[index], learner["seeds"]["learner"]["actor_params"])
+    else:
+        actors = learner["state"]["actor_params"]
+    actors = jax.tree.map(jnp.asarray, actors)
+    return RunPolicy(config, run.maddpg, run.l_max, actors, int(step), bool(verified))
+
+
+def evaluate(
+    run_dir: str | Path | None = None,
+    *,
+    task: str | None = None,
+    policy: str | None = None,
+    episodes: int = 1000,
+    seed: int = 0,
+    step: int | None = None,
+    suite: str | None = None,
+) -> dict[str, Any]:
+    """What ``jaxcl evaluate`` reports: a run's deterministic policy, or a reference policy.
+
+    Either ``run_dir`` (its newest checkpoint, or ``step``; ``task`` defaults to the run's
+    target) or ``policy`` (one of :data:`CEILINGS`) with ``task``. The result always carries the
+    four ceilings on the same episodes and the policy's ``gap_closed``.
+
+    Returns:
+        ``{"task", "policy", "episodes", "seed", "return_mean", "return_se", "success_rate",
+        "landmark_distance", "collisions_per_episode", "gap_closed", "references": {name:
+        return_mean}}`` plus, for a run, ``"run"``, ``"step"`` and ``"verified"``.
+
+    Raises:
+        ValueError: neither or both of ``run_dir``/``policy``, an unknown task or policy, a task
+            that does not fit the run's slots, or anything :func:`load_policy` refuses.
+    """
+    from jaxcl.envs.reference import evaluate_reference
+    from jaxcl.tasks import get_task
+
+    if (run_dir is None) == (policy is None):
+        raise ValueError("evaluate: give a run folder or --policy (not both)")
+    if policy is not None and policy not in CEILINGS:
+        raise ValueError(f"--policy: expected one of {list(CEILINGS)}, got {policy!r}")
+    loaded = load_policy(run_dir, step) if run_dir is not None else None
+    if task is None:
+        if loaded is None:
+            raise ValueError("--task: needed with --policy")
+        task = loaded.config.target_task
+        suite = loaded.config.suite
+    spec = get_task(task, suite)
+    if not isinstance(spec, SpreadTask):
+        raise ValueError(f"--task: {task!r} is not a Simple Spread task (evaluate runs spread)")
+    refs = {name: evaluate_reference([spec], name, episodes, seed) for name in CEILINGS}
+    if loaded is not None:
+        if spec.n_agents > loaded.maddpg.n_max or spec.n_landmarks > loaded.l_max:
+            raise ValueError(
+                f"--task: {task!r} needs {spec.n_agents} agent / {spec.n_landmarks} landmark "
+                f"slots, the run has {loaded.maddpg.n_max} / {loaded.l_max}"
+            )
+        row = evaluate_actor(
+            loaded.maddpg, loaded.actor_params, [spec], episodes, seed, loaded.l_max, refs
+        )[0]
+        row.update(policy="run", run=str(run_dir), step=loaded.step, verified=loaded.verified)
+    else:
+        row = dict(refs[policy][0])
+        row["references"] = {name: r[0]["return_mean"] for name, r in refs.items()}
+        row["gap_closed"] = gap_closed(
+            row["return_mean"], row["references"]["random"], row["references"]["assignment"]
+        )
+    return row
+
+
+def evaluate_text(row: dict[str, Any]) -> str:
+    """One paragraph for the terminal: the policy against the four ceilings."""
+    who = f"{row['run']} (checkpoint {row['step']})" if row.get("run") else row["policy"]
+    refs = ", ".join(f"{k} {v:.2f}" for k, v in row["references"].items())
+    return (
+        f"{who} on {row['task']}, {row['episodes']} episodes (seed {row['seed']}): return "
+        f"{row['return_mean']:.2f} ± {row['return_se']:.2f} (SE), success "
+        f"{row['success_rate']:.3f}, landmark distance {row['landmark_distance']:.3f}, "
+        f"collisions {row['collisions_per_episode']:.2f} per episode; gap closed "
+        f"{row['gap_closed']:.2f} (0 = random, 1 = assignment). Ceilings: {refs}."
+    )

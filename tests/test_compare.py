@@ -5,8 +5,18 @@ import math
 
 import pytest
 
-from jaxcl.compare import ComparisonConfig, aggregate, mean_ci, run_comparison, summarize_run
+from jaxcl.compare import (
+    ComparisonConfig,
+    aggregate,
+    budget_warning,
+    comparison_text,
+    mean_ci,
+    run_comparison,
+    seed_progress,
+    summarize_run,
+)
 from jaxcl.curriculum import SchedulerConfig
+from jaxcl.intervals import rate_ci, wilson_interval
 
 POOL = """
 name = "tinypool"
@@ -172,6 +182,11 @@ def test_tiny_comparison_end_to_end(tmp_path, backend):
     assert (out / "seed0" / "metrics.jsonl").exists() and (out / "pool_scores.json").exists()
     assert summary["aggregate"]["seeds"] == len(seeds)
     assert saved["backend"] == backend
+    # Timeouts alone: 2 tasks before the target x 4 episodes x 8 steps = 64 <= 120, no warning.
+    assert saved["timeout_steps_to_target"] == 64
+    text = comparison_text(saved)
+    assert "seed 0: task 3 of 3 (p-n2-m2)" in text and "cannot reach" not in text
+    assert saved["aggregate"]["final_success"]["ci_method"] == "wilson"
     scores = json.loads((out / "pool_scores.json").read_text())["tasks"]
     assert {r["backend"] for r in scores} == {backend}
     if backend == "jax":
@@ -191,3 +206,83 @@ def test_curriculum_cli_bad_seeds(tmp_path, capsys):
 def test_bad_backend_is_named():
     with pytest.raises(ValueError, match="backend"):
         ComparisonConfig(pool="x", strategy="random", budget_steps=10, out="o", backend="gpu")
+
+
+def test_wilson_interval_by_hand():
+    # 0 of 10: centre (0 + z^2/20) / (1 + z^2/10), half the same, so lo = 0 and
+    # hi = 2 * (z^2/20) / (1 + z^2/10) = 0.2775 for z = 1.96.
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    lo, hi = wilson_interval(5, 10)  # symmetric about 0.5
+    assert lo == pytest.approx(1 - hi) and 0 < lo < 0.5 < hi < 1
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(3, 2)
+
+
+def test_rate_intervals_stay_inside_0_1():
+    # Two seeds with completion 0 and 0.5 over 6 pool tasks: a t-interval is
+    # 0.25 +- 12.706 * 0.354 / sqrt(2) = [-2.93, 3.43]; Wilson of 3 successes in 12 is not.
+    out = rate_ci([0.0, 0.5], [6, 6])
+    assert out["mean"] == 0.25 and out["ci_method"] == "wilson" and out["trials"] == 12
+    lo, hi = out["ci95"]
+    assert 0.0 <= lo < 0.25 < hi <= 1.0
+    assert (lo, hi) == pytest.approx(wilson_interval(3, 12))
+    # All-fail and all-pass rates, and one seed, still give an interval in range.
+    assert rate_ci([0.0, 0.0], [3, 3])["ci95"][0] == 0.0
+    assert rate_ci([1.0, 1.0], [3, 3])["ci95"][1] == 1.0
+    assert rate_ci([0.4], [5])["ci95"][0] > 0.0
+    # Without trial counts (old summaries): the t-interval, clipped, and it says so.
+    old = rate_ci([0.0, 0.5], [None, None])
+    assert old["ci95"] == [0.0, 1.0] and old["ci_method"] == "student-t, clipped to [0, 1]"
+
+
+def test_aggregate_names_its_ci_methods():
+    rows = [
+        {"final_return": -9.0, "final_success": 0.0, "completion_rate": 0.0,
+         "sequence_progress": 0.5, "trials": {"final_success": 3, "completion_rate": 6,
+                                              "sequence_progress": 6}},
+        {"final_return": -7.0, "final_success": 1 / 3, "completion_rate": 0.5,
+         "sequence_progress": 1.0, "trials": {"final_success": 3, "completion_rate": 6,
+                                              "sequence_progress": 6}},
+    ]  # fmt: skip
+    agg = aggregate(rows)
+    for k in ("final_success", "completion_rate", "sequence_progress"):
+        assert agg[k]["ci_method"] == "wilson"
+        assert 0.0 <= agg[k]["ci95"][0] <= agg[k]["ci95"][1] <= 1.0
+    assert agg["final_return"]["ci_method"] == "student-t"
+    assert agg["final_return"]["ci95"][0] < -9.0  # t: not clipped, returns have no fixed range
+
+
+def _summary(strategy="complexity", budget=2500, need=2500):
+    order = ["a", "b", "c"]
+    row = {
+        "final_return": -5.0, "final_success": 0.0, "completion_rate": 0.0,
+        "sequence_progress": 2 / 3, "final_displacement": None, "steps_to_threshold": None,
+        "episodes_to_threshold": None, "trials": {"final_success": 3, "completion_rate": 3,
+                                                  "sequence_progress": 3},
+        "advances": [{"reason": "timeout", "from_task": "a", "to_task": "b", "episode": 19}],
+    }  # fmt: skip
+    return {
+        "backend": "jax", "pool": "p", "strategy": strategy, "order": order, "target": "c",
+        "budget_steps": budget, "seeds": [0], "threshold": 0.6,
+        "scheduler": {"window": 20, "timeout": 20}, "timeout_steps_to_target": need,
+        "per_seed": [row], "aggregate": aggregate([row]),
+    }  # fmt: skip
+
+
+def test_comparison_text_says_how_far_each_seed_got():
+    s = _summary()
+    assert seed_progress(s["per_seed"][0], s["order"], "complexity") == (
+        "task 2 of 3 (b), advanced 0 by threshold, 1 by timeout"
+    )
+    text = comparison_text(s)
+    assert "seed 0: task 2 of 3 (b)" in text
+    assert "rates (success, completion) wilson, returns and steps student-t" in text
+    assert budget_warning(s) is None  # 2500 steps reach the target exactly by timeouts
+
+
+def test_budget_below_the_timeout_walk_is_flagged():
+    s = _summary(budget=2000, need=2500)
+    warning = budget_warning(s)
+    assert "the budget cannot reach the target at this timeout" in warning
+    assert "2000 env steps < 2500" in warning and warning in comparison_text(s)
+    assert budget_warning({**s, "timeout_steps_to_target": None}) is None  # random / target

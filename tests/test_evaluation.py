@@ -1,0 +1,92 @@
+"""`jaxcl evaluate`'s library side: a saved run's actors (both backends) evaluated with the
+reference policies' keys, the JSON fields, gap closed, and named errors."""
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from jaxcl.evaluation import evaluate, gap_closed, load_policy
+from jaxcl.training import TrainConfig, train
+
+TINY = str(Path(__file__).parent / "training" / "tiny.toml")
+FIELDS = {
+    "task",
+    "policy",
+    "episodes",
+    "seed",
+    "return_mean",
+    "return_se",
+    "success_rate",
+    "landmark_distance",
+    "collisions_per_episode",
+    "gap_closed",
+    "references",
+}
+
+
+def test_gap_closed_math():
+    # (R - R_random) / (R_assignment - R_random): random -> 0, assignment -> 1, halfway -> 0.5.
+    assert gap_closed(-25.0, -25.0, -5.0) == 0.0
+    assert gap_closed(-5.0, -25.0, -5.0) == 1.0
+    assert gap_closed(-15.0, -25.0, -5.0) == 0.5
+    assert gap_closed(-30.0, -25.0, -5.0) == -0.25
+    with pytest.raises(ValueError, match="equal"):
+        gap_closed(-1.0, -2.0, -2.0)
+
+
+def test_reference_policy_row_has_every_field_and_consistent_gap():
+    row = evaluate(policy="assignment", task="tiny-n2-m2", suite=TINY, episodes=20, seed=1)
+    assert FIELDS <= set(row)
+    assert row["policy"] == "assignment" and row["episodes"] == 20
+    assert set(row["references"]) == {"random", "greedy", "braking", "assignment"}
+    assert row["return_mean"] == row["references"]["assignment"]
+    assert row["gap_closed"] == pytest.approx(1.0)
+    assert all(np.isfinite(row[k]) for k in FIELDS - {"task", "policy", "references"})
+
+
+@pytest.fixture(scope="module", params=["jax", "pettingzoo"])
+def tiny_run(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(request.param) / "run"
+    cfg = TrainConfig(
+        tasks=("tiny-n2-m2",),
+        suite=TINY,
+        episodes=6,
+        eval_every=3,
+        eval_episodes=2,
+        checkpoint_every=3,
+        out=out,
+        maddpg={"hidden": (8,), "batch_size": 8, "buffer_size": 64, "learning_starts": 8},
+        progress=False,
+        backend=request.param,
+    )
+    train(cfg)
+    return out
+
+
+def test_a_run_is_evaluated_from_its_checkpoint(tiny_run):
+    pol = load_policy(tiny_run)
+    assert pol.step == 6 and pol.verified
+    assert jax.tree.leaves(pol.actor_params)[0].shape[0] == 2  # [N, ...] one seed's actors
+    row = evaluate(tiny_run, episodes=20, seed=3)
+    assert FIELDS <= set(row)
+    assert row["task"] == "tiny-n2-m2" and row["step"] == 6 and row["policy"] == "run"
+    # Deterministic: the same checkpoint and seed give the same numbers; another step differs.
+    assert evaluate(tiny_run, episodes=20, seed=3)["return_mean"] == row["return_mean"]
+    assert evaluate(tiny_run, episodes=20, seed=3, step=3)["step"] == 3
+
+
+def test_errors_name_what_is_wrong(tiny_run, tmp_path):
+    with pytest.raises(ValueError, match="not both"):
+        evaluate(tiny_run, policy="random", task="tiny-n2-m2", suite=TINY)
+    with pytest.raises(ValueError, match="--policy: expected one of"):
+        evaluate(policy="best", task="tiny-n2-m2", suite=TINY)
+    with pytest.raises(ValueError, match="--task: needed"):
+        evaluate(policy="random")
+    with pytest.raises(ValueError, match="--step: 4 is not a checkpoint"):
+        evaluate(tiny_run, step=4)
+    with pytest.raises(ValueError, match="no config.json"):
+        evaluate(tmp_path)
+    with pytest.raises(ValueError, match="--task: 'tiny-mw2' is not a Simple Spread task"):
+        evaluate(policy="random", task="tiny-mw2", suite=TINY)
