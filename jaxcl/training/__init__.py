@@ -12,7 +12,8 @@
   :mod:`~jaxcl.training.program`;
 * shared by both loops: :mod:`~jaxcl.training.run_dir` (the run folder and ``config.json``),
   :mod:`~jaxcl.training.signals` (SIGTERM/SIGINT, :class:`TrainingDiverged`),
-  :mod:`~jaxcl.training.checkpoint` (orbax checkpoints), :mod:`~jaxcl.training.runlog`
+  :mod:`~jaxcl.training.checkpoint` (orbax checkpoints with digest manifests),
+  :mod:`~jaxcl.training.lock` (one process per run folder), :mod:`~jaxcl.training.runlog`
   (``metrics.jsonl`` and wandb) and :mod:`~jaxcl.training.noise` (the noise schedule on device).
 """
 

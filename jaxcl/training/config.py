@@ -239,12 +239,16 @@ class Run(NamedTuple):
 def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[str]:
     """Fields (outside :data:`RESUMABLE_FIELDS`) where a saved config differs from ``config``.
 
+    A value equal to the default is no change: ``--actor-lr 0.001`` (the documented default)
+    against a run saved without the flag, or ``--n-max 2`` on a two-agent task.
+
     Returns:
         ``["seed: 0 → 1", ...]``, empty when the run may continue.
     """
-    mine = config.to_json()
+    defaults = _defaults(config)
+    mine = _normalised(config.to_json(), defaults)
     # Runs saved before ``backend`` existed all ran the host loop.
-    saved = {"backend": "pettingzoo", **saved}
+    saved = _normalised({"backend": "pettingzoo", **saved}, defaults)
     out = []
     for key in sorted(set(mine) | set(saved)):
         if key in RESUMABLE_FIELDS:
@@ -253,6 +257,33 @@ def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[st
         if a != b:
             out.append(f"{key}: {a!r} → {b!r}")
     return out
+
+
+def _defaults(config: TrainConfig) -> dict[str, Any]:
+    """What an absent flag means: MADDPGConfig field defaults (JSON form) and the slot counts the
+    pool resolves to."""
+    maddpg = {
+        f.name: json.loads(json.dumps(f.default))
+        for f in dataclasses.fields(MADDPGConfig)
+        if f.default is not dataclasses.MISSING
+    }
+    try:
+        run = dataclasses.replace(config, n_max=None, l_max=None).resolve()
+        slots = {"n_max": run.n_max, "l_max": run.l_max}
+    except ValueError:
+        slots = {}
+    return {"maddpg": maddpg, **slots}
+
+
+def _normalised(d: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """``d`` (a ``to_json`` form) with every value that equals its default replaced by absence."""
+    d = dict(d)
+    if isinstance(d.get("maddpg"), Mapping):
+        d["maddpg"] = {k: v for k, v in d["maddpg"].items() if defaults["maddpg"].get(k) != v}
+    for key in ("n_max", "l_max"):
+        if key in defaults and d.get(key) == defaults[key]:
+            d[key] = None
+    return d
 
 
 def uses_jax(config: TrainConfig) -> bool:

@@ -38,7 +38,8 @@ training episodes completed when it runs) uses ``eval_episodes`` seeds from
 ``default_rng(SeedSequence([seed, 2]))`` (:mod:`jaxcl.training.episodes`).
 
 **Checkpoints** (:mod:`jaxcl.training.checkpoint`) every ``checkpoint_every`` episodes, at the
-end, and on SIGTERM/SIGINT: learner state, replay buffer, typed keys (as key data), the NumPy
+end (after the final evaluation, so a resume from it never evaluates again), and on
+SIGTERM/SIGINT: learner state, replay buffer, typed keys (as key data), the NumPy
 sampler state, counters, scheduler state and the config. Env state (MPE world, Box2D) cannot be
 checkpointed; that is why checkpoints are taken at episode boundaries only, and a resumed run
 starts training episode ``e`` from its seed ``(seed, e)`` exactly as an uninterrupted run would.
@@ -93,9 +94,15 @@ from jaxcl.training.episodes import (
     summarize_episodes,
 )
 from jaxcl.training.host_jit import UpdateAcc, acc_zero, compiled_functions
-from jaxcl.training.run_dir import check_writable, refuse_existing_run, write_config
+from jaxcl.training.lock import FolderLock
+from jaxcl.training.run_dir import (
+    check_log_present,
+    check_writable,
+    refuse_existing_run,
+    write_config,
+)
 from jaxcl.training.runlog import RunLog, precedes_checkpoint, read_jsonl
-from jaxcl.training.signals import StopSignals, TrainingDiverged
+from jaxcl.training.signals import StopSignals, TrainingDiverged, kept_checkpoint_text
 
 #: Version of the checkpoint ``meta`` layout.
 CHECKPOINT_VERSION = 1
@@ -111,8 +118,10 @@ class Trainer:
 
     Raises:
         ValueError: bad config (see :meth:`TrainConfig.resolve`), a non-writable ``out``, ``out``
-            holding another run (without ``resume``), no checkpoint (with ``resume``), or a
-            checkpoint of a different config (the differing fields are named).
+            holding another run (without ``resume``), no checkpoint or no ``metrics.jsonl`` (with
+            ``resume``), a checkpoint of a different config (the differing fields are named) or
+            of the JAX backend, or ``out`` locked by another live process
+            (:class:`~jaxcl.training.lock.FolderInUse`).
     """
 
     def __init__(self, config: TrainConfig, resume: bool = False) -> None:
@@ -121,6 +130,15 @@ class Trainer:
         self.mcfg = self.spec.maddpg
         self.out = Path(config.out)
         check_writable(self.out)
+        self._lock = FolderLock(self.out)  # before anything in out is read or written
+        try:
+            self._setup(resume)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _setup(self, resume: bool) -> None:
+        config = self.config
         self.store = CheckpointStore(self.out / "checkpoints", config.max_to_keep)
         if not resume:
             self._refuse_existing_run()
@@ -173,6 +191,7 @@ class Trainer:
         self.last_eval_at: int | None = None
         self._skipped: list[tuple[int, str]] = []
         self._last_saved: int | None = None
+        self._last_verified = True  # the last saved/restored step matched its digests
 
     def _learner_tree(self) -> dict[str, Any]:
         return {"state": self.state, "keys": keys_to_data(self.keys)}
@@ -185,6 +204,7 @@ class Trainer:
         d = self.buffer.state_dict()
         return {
             "version": CHECKPOINT_VERSION,
+            "backend": "pettingzoo",
             "config": self.config.to_json(),
             "episode": self.episode,
             "env_steps": self.env_steps,
@@ -198,6 +218,12 @@ class Trainer:
         }
 
     def _check_meta(self, meta: Mapping[str, Any]) -> None:
+        saved = meta.get("backend", "pettingzoo")  # host metas before "backend" existed
+        if saved != "pettingzoo":
+            raise ValueError(
+                f"--resume: backend: saved {saved}, given {self.config.backend}; resume "
+                f"{self.out} with --backend {saved}"
+            )
         if meta.get("version") != CHECKPOINT_VERSION:
             raise ValueError(
                 f"{self.store.directory}: checkpoint version {meta.get('version')!r}, "
@@ -211,6 +237,8 @@ class Trainer:
             )
 
     def _restore(self) -> list[dict[str, Any]]:
+        if self.store.steps():
+            check_log_present(self.out, self.store.steps()[-1])
         try:
             r = self.store.restore_newest(
                 self._learner_tree(), self._buffer_arrays(), check_meta=self._check_meta
@@ -230,6 +258,7 @@ class Trainer:
         self.updates, self.wall_s = int(meta["updates"]), float(meta["wall_s"])
         self.last_eval, self.last_eval_at = meta.get("last_eval"), meta.get("last_eval_at")
         self.resumed_from, self._skipped, self._last_saved = r.step, r.skipped, r.step
+        self._last_verified = r.verified
         path = self.out / "metrics.jsonl"
         records = read_jsonl(path) if path.is_file() else []
         return [rec for rec in records if precedes_checkpoint(rec, self.episode)]
@@ -396,7 +425,7 @@ class Trainer:
             return
         t = time.perf_counter()
         self.store.save(self.episode, self._learner_tree(), self._buffer_arrays(), self._meta())
-        self._last_saved = self.episode
+        self._last_saved, self._last_verified = self.episode, True
         self.timers["checkpoint"] += time.perf_counter() - t
 
     def run(self) -> dict[str, Any]:
@@ -435,13 +464,8 @@ class Trainer:
                 if bad is not None:
                     msg = (
                         f"non-finite loss or gradient at update step {bad} (episode "
-                        f"{self.episode}, env step {self.env_steps}); training stopped, the last "
-                        f"good checkpoint is kept"
-                        + (
-                            f" (step {self._last_saved})"
-                            if self._last_saved is not None
-                            else " (none was written yet)"
-                        )
+                        f"{self.episode}, env step {self.env_steps}); training stopped, "
+                        + kept_checkpoint_text(self._last_saved, self._last_verified)
                     )
                     self.log.write(
                         {
@@ -462,7 +486,9 @@ class Trainer:
                     self.log.write(upd)
                 for ev in events:
                     self.log.write({"type": "advance", "env_steps": self.env_steps, **ev._asdict()})
-                if cfg.eval_every and self.episode % cfg.eval_every == 0:
+                # The final evaluation comes before the final checkpoint, so that a resume from
+                # that checkpoint does not evaluate (and log) it a second time.
+                if (cfg.eval_every and self.episode % cfg.eval_every == 0) or self._done():
                     self._evaluate_all()
                 if cfg.checkpoint_every and self.episode % cfg.checkpoint_every == 0:
                     self.save()
@@ -479,11 +505,14 @@ class Trainer:
             if bar is not None:
                 bar.close()
             signals.__exit__()
-            self.store.close()
-            self.log.close()
-            for env in self._envs.values():
-                env.close()
-            self._envs.clear()
+            try:
+                self.store.close()
+                self.log.close()
+                for env in self._envs.values():
+                    env.close()
+                self._envs.clear()
+            finally:
+                self._lock.release()
         return self.summary(stopped)
 
     def summary(self, stopped: str | None = None) -> dict[str, Any]:

@@ -71,8 +71,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcl.curriculum import jax_scheduler as js
-from jaxcl.training.checkpoint import CheckpointStore, NoCheckpointError
+from jaxcl.training.checkpoint import (
+    CheckpointStore,
+    NoCheckpointError,
+    tree_from_saved,
+    tree_to_saveable,
+)
 from jaxcl.training.config import TrainConfig, config_differences
+from jaxcl.training.lock import FolderLock
 from jaxcl.training.program import (
     UPDATE_FIELDS,
     DeviceBuffer,
@@ -84,9 +90,14 @@ from jaxcl.training.program import (
     shared_json,
     strategy_data,
 )
-from jaxcl.training.run_dir import check_writable, refuse_existing_run, write_config
+from jaxcl.training.run_dir import (
+    check_log_present,
+    check_writable,
+    refuse_existing_run,
+    write_config,
+)
 from jaxcl.training.runlog import RunLog, precedes_checkpoint, read_jsonl
-from jaxcl.training.signals import StopSignals, TrainingDiverged
+from jaxcl.training.signals import StopSignals, TrainingDiverged, kept_checkpoint_text
 
 #: Version of this path's checkpoint ``meta`` layout.
 CHECKPOINT_VERSION = 1
@@ -128,22 +139,6 @@ def _program_key(prog: Program, sharding) -> str:
     return json.dumps(shared, sort_keys=True)
 
 
-def _is_key(x) -> bool:
-    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
-def _to_saveable(tree):
-    return jax.tree.map(lambda x: np.asarray(jax.random.key_data(x) if _is_key(x) else x), tree)
-
-
-def _from_saved(template, saved):
-    return jax.tree.map(
-        lambda t, x: jax.random.wrap_key_data(jnp.asarray(x)) if _is_key(t) else jnp.asarray(x),
-        template,
-        saved,
-    )
-
-
 def seed_sharding(n_seeds: int):
     """``NamedSharding`` of the seed axis over all devices on a 1-D ``"seeds"`` mesh, or None
     when there is one device or ``n_seeds`` is not a multiple of the device count."""
@@ -182,6 +177,19 @@ class JaxTrainer:
         for c in self.configs:
             check_writable(Path(c.out))
         check_writable(self.group)
+        # Before anything in a run folder is read or written; re-entrant when group == out.
+        self._locks = [FolderLock(d) for d in (self.group, *(Path(c.out) for c in self.configs))]
+        try:
+            self._setup(resume, shard)
+        except BaseException:
+            self._release()
+            raise
+
+    def _release(self) -> None:
+        for lock in reversed(self._locks):
+            lock.release()
+
+    def _setup(self, resume: bool, shard: bool) -> None:
         self.store = CheckpointStore(self.group / "checkpoints", self.configs[0].max_to_keep)
         if not resume:
             self._refuse_existing_runs()
@@ -197,6 +205,7 @@ class JaxTrainer:
         self.seeds, self.ctr = self._init(run_keys, sched_keys, *strategy_data(self.prog))
         self.resumed_from: int | None = None
         self._skipped: list = []
+        self._verified = True
         self.wall_s = 0.0
         self.last_eval: list[dict | None] = [None] * len(self.configs)
         keeps: list[list | None] = [None] * len(self.configs)
@@ -204,6 +213,7 @@ class JaxTrainer:
             keeps = self._restore()
         self._place()
         self._last_saved = self.resumed_from
+        self._last_verified = self._verified
         for c in self.configs:
             write_config(Path(c.out), c)
         self.logs = [
@@ -262,7 +272,12 @@ class JaxTrainer:
         }
 
     def _check_meta(self, meta) -> None:
-        if meta.get("version") != CHECKPOINT_VERSION or meta.get("backend") != "jax":
+        if meta.get("backend", "pettingzoo") != "jax":  # host-loop metas: none or "pettingzoo"
+            raise ValueError(
+                f"--resume: backend: saved {meta.get('backend', 'pettingzoo')}, given jax; resume "
+                f"{self.group} with --backend {meta.get('backend', 'pettingzoo')}"
+            )
+        if meta.get("version") != CHECKPOINT_VERSION:
             raise ValueError(
                 f"{self.store.directory}: not a checkpoint of the JAX training path "
                 f"(version {meta.get('version')!r}, backend {meta.get('backend')!r})"
@@ -284,24 +299,26 @@ class JaxTrainer:
     def _tree(self) -> tuple[dict, dict]:
         """``(learner item, buffer item)`` of the checkpoint, NumPy leaves, keys as key data."""
         learner = {
-            "seeds": _to_saveable(self.seeds.replace(buffer=None)),
-            "ctr": _to_saveable(self.ctr),
+            "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
+            "ctr": tree_to_saveable(self.ctr),
         }
         buf = self.seeds.buffer
         return learner, {f.name: np.asarray(getattr(buf, f.name)) for f in dataclasses.fields(buf)}
 
     def _restore(self) -> list[list]:
         learner, buffer = self._tree()
+        for c in self.configs if self.store.steps() else ():
+            check_log_present(Path(c.out), self.store.steps()[-1])
         try:
             r = self.store.restore_newest(learner, buffer, check_meta=self._check_meta)
         except NoCheckpointError as err:
             raise ValueError(f"--resume: {err}") from None
-        seeds = _from_saved(self.seeds.replace(buffer=None), r.learner["seeds"])
+        seeds = tree_from_saved(self.seeds.replace(buffer=None), r.learner["seeds"])
         self.seeds = seeds.replace(
             buffer=DeviceBuffer(**{k: jnp.asarray(v) for k, v in r.buffer.items()})
         )
-        self.ctr = _from_saved(self.ctr, r.learner["ctr"])
-        self.resumed_from, self._skipped = r.step, r.skipped
+        self.ctr = tree_from_saved(self.ctr, r.learner["ctr"])
+        self.resumed_from, self._skipped, self._verified = r.step, r.skipped, r.verified
         self.wall_s = float(r.meta.get("wall_s", 0.0))
         self.last_eval = list(r.meta.get("last_eval") or [None] * len(self.configs))
         episodes = int(self.ctr.episode)
@@ -320,7 +337,7 @@ class JaxTrainer:
         t = time.perf_counter()
         learner, buffer = self._tree()
         self.store.save(step, learner, buffer, self._meta())
-        self._last_saved = step
+        self._last_saved, self._last_verified = step, True
         self.timers["checkpoint"] += time.perf_counter() - t
 
     # ---------------------------------------------------------------------------- loop
@@ -429,12 +446,8 @@ class JaxTrainer:
                 msg = (
                     f"non-finite loss or gradient at update step {update} (seed "
                     f"{self.configs[s].seed}, episode {episode}, env step {env_steps_bad}); "
-                    "training stopped, the last good checkpoint is kept"
-                    + (
-                        f" (step {self._last_saved})"
-                        if self._last_saved is not None
-                        else " (none was written yet)"
-                    )
+                    "training stopped, "
+                    + kept_checkpoint_text(self._last_saved, self._last_verified)
                 )
                 self.logs[s].write(
                     {
@@ -507,9 +520,12 @@ class JaxTrainer:
             if bar is not None:
                 bar.close()
             signals.__exit__()
-            self.store.close()
-            for log in self.logs:
-                log.close()
+            try:
+                self.store.close()
+                for log in self.logs:
+                    log.close()
+            finally:
+                self._release()
         return self.summaries(stopped)
 
     def summaries(self, stopped: str | None = None) -> list[dict[str, Any]]:

@@ -17,7 +17,10 @@ from jaxcl.training.config import TrainConfig, config_differences
 
 
 def check_writable(out: Path) -> None:
-    """Creates ``out`` and checks a file can be written in it (``ValueError`` otherwise)."""
+    """Creates ``out`` and checks a file can be written in it, and in ``out/checkpoints`` when
+    that exists (``ValueError`` otherwise), so that a run is refused before it trains rather than
+    when it first saves. A probe file is created and removed: ``os.access`` alone says yes to
+    root on a read-only folder."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
@@ -26,6 +29,29 @@ def check_writable(out: Path) -> None:
         raise ValueError(f"--out {out}: not writable ({err.strerror or err})") from None
     if not os.access(out, os.W_OK):
         raise ValueError(f"--out {out}: not writable")
+    ckpt = out / "checkpoints"
+    if ckpt.exists() and not ckpt.is_dir():
+        raise ValueError(f"--out {out}: {ckpt} is not a folder; move it away or use another --out")
+    if ckpt.is_dir():
+        try:
+            with tempfile.NamedTemporaryFile(dir=ckpt, prefix=".write-test-"):
+                pass
+        except OSError as err:
+            raise ValueError(
+                f"--out {out}: {ckpt} is not writable ({err.strerror or err}); checkpoints could "
+                "not be saved"
+            ) from None
+
+
+def check_log_present(out: Path, resuming_from: int) -> None:
+    """``ValueError`` when a run resumed from checkpoint ``resuming_from`` has lost its log (the
+    episodes before the checkpoint would silently be missing from ``metrics.jsonl``)."""
+    log = Path(out) / "metrics.jsonl"
+    if not log.is_file() and not log.with_name("metrics.jsonl.gz").is_file():
+        raise ValueError(
+            f"--resume: {log} is missing, so the episodes before checkpoint {resuming_from} would "
+            "be lost from the log; put it back, or start afresh in another --out"
+        )
 
 
 def refuse_existing_run(out: Path, config: TrainConfig, steps: Sequence[int]) -> None:

@@ -4,7 +4,8 @@ episodes or chunks) and :class:`TrainingDiverged` (a non-finite loss or gradient
 Shared by both loops. On a signal the running episode (host loop) or chunk (jitted loop) finishes,
 a checkpoint is saved and the run returns ``summary["stopped"] = "SIGTERM"``/``"SIGINT"``; a second
 signal gets the default behaviour (orbax saves are atomic, so the last checkpoint survives). On a
-non-finite update nothing more is saved: the last good checkpoint is left as it was.
+non-finite update nothing more is saved: the newest checkpoint is left as it was
+(:func:`kept_checkpoint_text` says which, and calls it "good" only when its digests were checked).
 """
 
 from __future__ import annotations
@@ -47,3 +48,18 @@ class StopSignals:
         for sig, h in self._old.items():
             signal.signal(sig, h)
         self._old = {}
+
+
+def kept_checkpoint_text(step: int | None, verified: bool) -> str:
+    """The end of a divergence message: which checkpoint a resume will start from.
+
+    Args:
+        step: the newest checkpoint saved or restored by the run (None: none yet).
+        verified: its files matched their digest manifest (saved by this process, or checked on
+            restore); an unverified step is never called "good".
+    """
+    if step is None:
+        return "no checkpoint was written yet"
+    if verified:
+        return f"the last good checkpoint is kept (step {step})"
+    return f"checkpoint step {step} is kept, but it is unverified (it has no digest manifest)"
