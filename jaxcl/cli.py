@@ -341,6 +341,11 @@ class Curriculum:
                 backend=self.backend,
             )
         )
+        if not summary["complete"]:  # stopped by a signal: every seed saved, no summary.json
+            import signal
+
+            print(f"stopped by {summary['stopped']}; continue with --resume", file=sys.stderr)
+            return 128 + int(getattr(signal, summary["stopped"]))
         print(comparison_text(summary))
         print(f"wrote {self.out / 'summary.json'}")
         return 0

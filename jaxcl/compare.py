@@ -27,10 +27,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import signal
+import threading
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +42,8 @@ from jaxcl.curriculum import completion_rate as _completion_rate
 from jaxcl.intervals import mean_ci, rate_ci
 from jaxcl.tables import fmt_number, format_table
 from jaxcl.tasks import load_suite
-from jaxcl.training import TrainConfig, read_jsonl, train, train_group, uses_jax
+from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
+from jaxcl.training.lock import FolderLock
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
 
 #: Per-seed numbers that are rates of Bernoulli outcomes (Wilson CI); the rest get a t CI.
@@ -106,14 +110,96 @@ def pool_scores(pool: str, episodes: int, seed: int, backend: str = "jax") -> li
     return score_tasks(suite.tasks, episodes, seed, progress=False, backend=backend)
 
 
-def _train_one(config: TrainConfig, resume: bool) -> dict:
-    # Module-level so that worker processes can unpickle it.
-    return train(config, resume=resume)
+def _watch_parent(parent_pid: int) -> None:
+    """In a worker: SIGTERM to itself once its parent is gone (SIGKILLed), so that the run
+    saves and stops instead of training on as an orphan."""
+    while os.getppid() == parent_pid:
+        time.sleep(0.5)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _worker(config: TrainConfig, resume: bool, parent_pid: int, conn) -> None:
+    # Module-level so that spawned worker processes can unpickle it.
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    try:
+        result: tuple = ("ok", train(config, resume=resume))
+    except BaseException as err:  # handed to the parent, which raises it
+        result = ("error", err)
+    try:
+        conn.send(result)
+    except (OSError, ValueError):  # the parent is gone: nobody to tell
+        pass
+
+
+def _train_in_workers(
+    configs: Sequence[TrainConfig], resume: bool, jobs: int, signals: StopSignals
+) -> list[dict | None]:
+    """Trains ``configs`` in at most ``jobs`` spawned processes; the parent waits for every one.
+
+    A SIGTERM/SIGINT of the parent (caught by ``signals``) is passed on to the running workers as
+    SIGTERM: each finishes its episode, saves and returns ``stopped``; seeds not started yet are
+    not started (their result is None). Workers also stop when the parent dies (they poll
+    ``os.getppid()``). A worker's exception is raised here once all have ended.
+    """
+    ctx = get_context("spawn")
+    pending = list(enumerate(configs))
+    running: dict[int, tuple[Any, Any]] = {}
+    results: list[dict | None] = [None] * len(configs)
+    errors: list[BaseException] = []
+    forwarded = False
+    while pending or running:
+        if signals.signum is not None and not forwarded:
+            forwarded = True
+            pending.clear()
+            for proc, _ in running.values():
+                if proc.is_alive():
+                    os.kill(proc.pid, signal.SIGTERM)
+        while pending and len(running) < jobs:
+            i, config = pending.pop(0)
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_worker, args=(config, resume, os.getpid(), send))
+            proc.start()
+            send.close()
+            running[i] = (proc, recv)
+        mp_wait([c for _, c in running.values()] + [p.sentinel for p, _ in running.values()], 0.5)
+        for i, (proc, recv) in list(running.items()):
+            if recv.poll():
+                try:
+                    kind, value = recv.recv()
+                except EOFError:  # died without a word (killed)
+                    kind, value = "died", None
+            elif not proc.is_alive():
+                kind, value = "died", None
+            else:
+                continue
+            proc.join()
+            del running[i]
+            if kind == "ok":
+                results[i] = value
+            elif kind == "error" and not isinstance(value, KeyboardInterrupt):
+                errors.append(value)
+            elif signals.signum is None:
+                errors.append(RuntimeError(f"seed worker exited with status {proc.exitcode}"))
+    if errors:
+        raise errors[0]
+    return results
 
 
 def run_comparison(cfg: ComparisonConfig) -> dict:
-    """Scores the pool, trains every seed, writes and returns ``summary.json``'s content."""
+    """Scores the pool, trains every seed, writes and returns ``summary.json``'s content
+    (with ``"complete": true``).
+
+    The comparison folder is locked (:class:`~jaxcl.training.lock.FolderLock`) for the whole run.
+    When a SIGTERM/SIGINT stops training (it reaches every seed: the running ones save and stop,
+    the others are not started), no ``summary.json`` is written (an older one is left as it was)
+    and ``{"complete": False, "stopped": "SIGTERM" | "SIGINT", "out": ...}`` is returned.
+    """
     ensure_writable_dir(cfg.out)
+    with FolderLock(cfg.out), StopSignals() as signals:
+        return _run_comparison(cfg, signals)
+
+
+def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
     suite = load_suite(cfg.pool)
     t0 = time.perf_counter()
     scores = pool_scores(cfg.pool, cfg.score_episodes, cfg.score_seed, cfg.backend)
@@ -155,13 +241,23 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
         for seed in cfg.seeds
     ]
     on_jax = uses_jax(configs[0])
-    if on_jax:
+    results: list[dict | None] = []
+    if signals.signum is not None:  # stopped while scoring
+        pass
+    elif on_jax:
         results = train_group(configs, group_dir=cfg.out, resume=cfg.resume)
     elif cfg.jobs == 1:
-        results = [_train_one(c, cfg.resume) for c in configs]
+        for c in configs:  # the trainer catches a signal during its run; this one in between
+            results.append(train(c, resume=cfg.resume))
+            if results[-1]["stopped"] or signals.signum is not None:
+                break
     else:
-        with ProcessPoolExecutor(cfg.jobs, mp_context=get_context("spawn")) as ex:
-            results = list(ex.map(_train_one, configs, [cfg.resume] * len(configs)))
+        results = _train_in_workers(configs, cfg.resume, cfg.jobs, signals)
+    stopped = next((r["stopped"] for r in results if r is not None and r["stopped"]), None)
+    if stopped is None and (signals.signum is not None or len(results) < len(configs)):
+        stopped = signals.name or "SIGTERM"
+    if stopped is not None:
+        return {"complete": False, "stopped": stopped, "out": str(cfg.out)}
     per_seed = []
     for seed, c, res in zip(cfg.seeds, configs, results, strict=True):
         row = summarize_run(c.out / "metrics.jsonl", names, c.target_task, cfg.scheduler.threshold)
@@ -173,6 +269,7 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
         )
         per_seed.append(row)
     summary = {
+        "complete": True,
         "pool": suite.name,
         "strategy": cfg.strategy,
         "backend": "jax" if on_jax else "pettingzoo",
@@ -396,6 +493,11 @@ def comparison_markdown(summaries: Sequence[Mapping]) -> str:
         if mw:
             row.insert(3, cell(a["final_displacement"]))
         lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "How far each seed got:", ""]
+    for s in summaries:
+        rows = zip(s["seeds"], s["per_seed"], strict=True)
+        lines += [f"- {s['strategy']}, seed {i}: {seed_progress(r, s['order'], s['strategy'])}"
+                  for i, r in rows]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -407,14 +509,15 @@ def _ci_methods(summary: Mapping) -> str:
 
 
 def budget_warning(summary: Mapping) -> str | None:
-    """The sentence saying that the budget cannot reach the target by timeouts alone, or None."""
+    """The sentence saying that the budget cannot reach the target by timeouts alone (it runs
+    out before, or just as, the last timeout hands over to the target), or None."""
     need = summary.get("timeout_steps_to_target")
-    if need is None or summary["budget_steps"] >= need:
+    if need is None or summary["budget_steps"] > need:  # at == the budget ends on arrival
         return None
     timeout = summary["scheduler"]["timeout"]
     return (
         f"{summary['strategy']}: the budget cannot reach the target at this timeout "
-        f"({summary['budget_steps']} env steps < {need} = {len(summary['order']) - 1} tasks "
+        f"({summary['budget_steps']} env steps <= {need} = {len(summary['order']) - 1} tasks "
         f"before the target × timeout {timeout} episodes × episode length): a curriculum that "
         f"only advances by timeout never trains on the target."
     )
