@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from jaxcl.compare import comparison_markdown, run_strategies
-from jaxcl.curriculum import SchedulerConfig
+from jaxcl.curriculum import SchedulerConfig, order_tasks
 from jaxcl.figures import learning_curves, progression_heatmap, validation_scatter
 from jaxcl.metadata import write_metadata
 from jaxcl.tasks import load_suite
@@ -204,6 +204,53 @@ def _fmt(v) -> str:
     return "n/a" if v is None or v != v else f"{v:.3f}"
 
 
+#: Table I below this many random-policy episodes per task is a pipeline check (its ρ is noise).
+MIN_TABLE1_EPISODES = 20
+
+
+def tied_groups(names_c: list[tuple[str, float]]) -> list[list[str]]:
+    """Groups (two or more tasks, names sorted) whose combined ``C`` is equal to 1e-9."""
+    groups: dict[float, list[str]] = {}
+    for name, c in names_c:
+        groups.setdefault(round(float(c), 9), []).append(name)
+    return [sorted(g) for _, g in sorted(groups.items()) if len(g) > 1]
+
+
+def _ties_text(groups: list[list[str]]) -> str:
+    return "; ".join("{" + ", ".join(f"`{n}`" for n in g) + "}" for g in groups)
+
+
+def _pools_section(pool_rows: dict) -> list[str]:
+    lines = [
+        "## Curriculum pools in training order",
+        "",
+        "The order the complexity curriculum trains each pool in, from "
+        '`jaxcl.curriculum.order_tasks(pool, "complexity")` (the function the trainer uses): '
+        "ascending C, ties broken by task name, and the pool's last task, the target, always "
+        "last whatever its C (marked *target*). The parameter strategy sorts by agent count, "
+        "then C, then name; reverse by descending C, then name.",
+        "",
+    ]
+    for name, records in pool_rows.items():
+        c = {r["name"]: r["combined"]["mean"] for r in records}
+        order = order_tasks(
+            [(r["name"], r["n_agents"], c[r["name"]]) for r in records], "complexity"
+        )
+        steps = [f"{n} ({c[n]:.3f})" for n in order]
+        steps[-1] = f"*target* {steps[-1]}"
+        lines += [f"**{name}** ([json](pools/{name}.json)): " + " → ".join(steps), ""]
+        ties = tied_groups([(n, c[n]) for n in order])
+        if ties:
+            lines += [
+                f"Ties in C: {_ties_text(ties)}. C cannot tell tied tasks apart, so within a tie "
+                "the curriculum goes in task-name (string) order — `t125` sorts before `t75` — "
+                "not by difficulty: these tasks are ranked by C, not by how hard they are "
+                "(terrain length, for one, does not enter C).",
+                "",
+            ]
+    return lines
+
+
 def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> str:
     where = (
         "Simple Spread on the JAX env (scoring and MADDPG training jitted), MultiWalker on "
@@ -229,6 +276,7 @@ def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> 
         "held-out ρ | files |",
         "|---|---|---|---|---|---|---|",
     ]
+    low_k = size.validation_episodes < MIN_TABLE1_EPISODES
     for family, res in tables.items():
         rows = {r["metric"]: r for r in res["rows"]}
         c = rows["combined"]
@@ -240,20 +288,32 @@ def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> 
         )
     lines += [
         "",
-        "## Curriculum pools by ascending complexity",
-        "",
-        "(A curriculum always ends on the pool's last task, the target, whatever its C.)",
+        "Held-out ρ: the weights (w_H, w_I, w_O) are refitted on the simplex without each task "
+        "in turn and that task is scored with its refitted weights (leave-one-out); it is the "
+        "only out-of-sample number here, every other column scores all tasks with the fixed "
+        "weights (0.4, 0.3, 0.3).",
         "",
     ]
-    for name, records in pool_rows.items():
+    if low_k:
+        mw = tables.get("multiwalker")
+        mw_rho = None if mw is None else {r["metric"]: r for r in mw["rows"]}["combined"]["rho"]
+        example = "" if mw_rho is None else f"MultiWalker combined ρ {_fmt(mw_rho)} here, "
         lines += [
-            f"**{name}** ([json](pools/{name}.json)): "
-            + " → ".join(
-                f"{r['name']} ({r['combined']['mean']:.3f})"
-                for r in sorted(records, key=lambda r: r["combined"]["mean"])
-            ),
+            f"**Pipeline check, not a result:** this Table I uses only K = "
+            f"{size.validation_episodes} random-policy episodes per task, so its ρ values are "
+            f"noise ({example}against ≈ 0.87 at K = 100 in `experiments/RESULTS.md`, which "
+            "holds the real Table I).",
             "",
         ]
+    for family, res in tables.items():
+        ties = tied_groups([(t["name"], t["combined"]) for t in res["tasks"]])
+        if ties:
+            lines += [
+                f"Ties in C ({family}, {len(ties)} groups): {_ties_text(ties)}. Spearman ρ gives "
+                "tied tasks their average rank.",
+                "",
+            ]
+    lines += _pools_section(pool_rows)
     lines += ["", "![validation](figures/validation.png)", ""]
     lines += ["## Curriculum comparison (Tables II–III)", ""]
     if not comparisons:

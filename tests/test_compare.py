@@ -9,6 +9,7 @@ from jaxcl.compare import (
     ComparisonConfig,
     aggregate,
     budget_warning,
+    comparison_markdown,
     comparison_text,
     mean_ci,
     run_comparison,
@@ -276,13 +277,16 @@ def test_comparison_text_says_how_far_each_seed_got():
     )
     text = comparison_text(s)
     assert "seed 0: task 2 of 3 (b)" in text
+    assert "- complexity, seed 0: task 2 of 3 (b)" in comparison_markdown([s])
     assert "rates (success, completion) wilson, returns and steps student-t" in text
-    assert budget_warning(s) is None  # 2500 steps reach the target exactly by timeouts
+    # 2500 steps run out just as the last timeout hands over: the target is never trained.
+    assert "cannot reach the target" in budget_warning(s) and "2500 env steps <= 2500" in text
+    assert budget_warning({**s, "budget_steps": 2525}) is None  # one target episode fits
 
 
 def test_budget_below_the_timeout_walk_is_flagged():
     s = _summary(budget=2000, need=2500)
     warning = budget_warning(s)
     assert "the budget cannot reach the target at this timeout" in warning
-    assert "2000 env steps < 2500" in warning and warning in comparison_text(s)
+    assert "2000 env steps <= 2500" in warning and warning in comparison_text(s)
     assert budget_warning({**s, "timeout_steps_to_target": None}) is None  # random / target

@@ -2,7 +2,7 @@
 
 import json
 
-from jaxcl.reproduce import ReproduceSize, reproduce
+from jaxcl.reproduce import ReproduceSize, reproduce, tied_groups
 
 
 def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
@@ -19,6 +19,20 @@ def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
     assert meta["seeds"] == [0] and meta["wall_s"] > 0 and "jax" in meta["packages"]
     assert (out / "figures" / "validation.png").exists()
     assert "Not run at this size" in text
+    assert "Held-out ρ: the weights (w_H, w_I, w_O) are refitted" in text
+    assert "Pipeline check, not a result:** this Table I uses only K = 1" in text
+    # The pool lines show the trained order: the target (the pool's last task) comes last.
+    for name in ("spread-curriculum", "multiwalker-curriculum"):
+        target = json.loads((out / "pools" / f"{name}.json").read_text())["tasks"][-1]["name"]
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"**{name}**"))
+        assert line.rsplit(" → ", 1)[1].startswith(f"*target* {target} (")
+    assert "Ties in C (multiwalker" in text  # C depends on the walker count only
+
+
+def test_tied_groups():
+    rows = [("b", 0.5), ("a", 0.5), ("c", 0.1), ("d", 0.5 + 1e-12), ("e", 0.2)]
+    assert tied_groups(rows) == [["a", "b", "d"]]
+    assert tied_groups([("x", 0.1), ("y", 0.2)]) == []
 
 
 def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
