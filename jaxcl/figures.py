@@ -3,15 +3,16 @@
 * :func:`learning_curves` — target return vs environment steps per strategy, mean ± 95 % CI over
   seeds (from each seed's ``metrics.jsonl`` ``eval`` records of the target; ``metrics.jsonl.gz``
   is read in its place when only that exists).
-* :func:`progression_heatmap` — pool task × training time, colour = evaluated success rate
-  (mean over seeds), one panel per strategy.
+* :func:`progression_heatmap` — pool task × evaluation round, colour = evaluated success rate
+  (mean over seeds), one panel per strategy, rows in pool order in every panel.
 * :func:`validation_scatter` — complexity vs random-policy difficulty per family, ρ in the title
-  (from ``validation.json``).
+  (from ``validation.json``); coinciding tasks share one numbered marker, listed below.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -97,72 +98,178 @@ def learning_curves(strategy_dirs: Mapping[str, str | Path], path: str | Path) -
     return _save(fig, path)
 
 
-def progression_heatmap(
-    strategy_dirs: Mapping[str, str | Path], path: str | Path, bins: int = 10
-) -> Path:
-    """Pool task × training time (env-step bins), colour = evaluated success rate over seeds.
+def _eval_columns(seed_dirs: Sequence[Path], rows: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """One column per evaluation round, averaged over seeds.
 
-    Rows follow each strategy's training order (tasks it never trains on last); the cell is the
-    mean over seeds and over the evaluations falling in the bin (blank where there was none).
+    A round is an ``episodes_done`` value at which the pool was evaluated; each seed's last round
+    (at the end of its budget, where seeds may differ in episodes) is merged into one ``end``
+    column. Columns are sorted by their mean env step.
+
+    Returns:
+        ``steps [E]`` mean env steps per column and ``grid [K, E]`` mean success rate over seeds
+        (NaN where a task was not evaluated in that round).
+    """
+    index = {name: i for i, name in enumerate(rows)}
+    cols: dict[float, dict] = {}
+    for seed_dir in seed_dirs:
+        evals = [
+            r
+            for r in read_jsonl(seed_dir / "metrics.jsonl")
+            if r.get("type") == "eval" and r["task"] in index
+        ]
+        last = max((r["episodes_done"] for r in evals), default=None)
+        for r in evals:
+            key = math.inf if r["episodes_done"] == last else float(r["episodes_done"])
+            c = cols.setdefault(key, {"total": np.zeros(len(rows)), "count": np.zeros(len(rows))})
+            c["total"][index[r["task"]]] += r["success_rate"]
+            c["count"][index[r["task"]]] += 1
+            c.setdefault("steps", []).append(r["env_steps"])
+    keys = sorted(cols, key=lambda k: (np.mean(cols[k]["steps"]), k))
+    steps = np.array([np.mean(cols[k]["steps"]) for k in keys], dtype=np.float64)
+    rates = [
+        np.where(cols[k]["count"] > 0, cols[k]["total"] / np.maximum(cols[k]["count"], 1), np.nan)
+        for k in keys
+    ]
+    grid = np.stack(rates, axis=1) if rates else np.zeros((len(rows), 0))
+    return steps, grid  # [E], [K, E]
+
+
+def _edges(steps: np.ndarray) -> np.ndarray:
+    """Cell edges around evaluation steps: midpoints inside, half a gap beyond each end."""
+    if len(steps) == 1:
+        return np.array([0.0, steps[0]]) if steps[0] > 0 else np.array([-0.5, 0.5])
+    mids = (steps[1:] + steps[:-1]) / 2
+    return np.concatenate([[max(0.0, 2 * steps[0] - mids[0])], mids, [2 * steps[-1] - mids[-1]]])
+
+
+def progression_heatmap(strategy_dirs: Mapping[str, str | Path], path: str | Path) -> Path:
+    """Pool task × evaluation, colour = evaluated success rate (mean over seeds), one panel per
+    strategy.
+
+    Every panel has the same rows, the pool's tasks in pool order (the target last), and one
+    column per evaluation round (:func:`_eval_columns`), drawn at its env step, so there are no
+    empty bins. The number right of each row is that task's place in the strategy's training
+    order (none for ``random``, which samples the pool uniformly, and for tasks never trained).
+    Panels are laid out three to a row; labels are 8 pt or larger.
     """
     items = list(strategy_dirs.items())
-    fig = _figure(ncols=len(items), width=5.0, height=3.6)
-    im = None
+    ncols = min(3, len(items))
+    nrows = math.ceil(len(items) / ncols)
+    fig = _figure(ncols=ncols, width=4.6, height=2.9 * nrows)
+    mesh = None
+    axes = []
     for k, (strategy, d) in enumerate(items):
         d = Path(d)
         summary = json.loads((d / "summary.json").read_text())
-        # The strategy's training order (for "random": pool order), then any pool task it never
-        # trains on (e.g. everything but the target for "target"), which is still evaluated.
-        order = list(summary["order"])
-        order += [t for t in summary["complexity"] if t not in order]
-        budget = summary["budget_steps"]
-        total = np.zeros((len(order), bins))
-        count = np.zeros((len(order), bins))
-        for seed_dir in _seed_dirs(d):
-            for r in read_jsonl(seed_dir / "metrics.jsonl"):
-                if r.get("type") != "eval" or r["task"] not in order:
-                    continue
-                b = min(int(r["env_steps"] / budget * bins), bins - 1)
-                total[order.index(r["task"]), b] += r["success_rate"]
-                count[order.index(r["task"]), b] += 1
-        grid = np.where(count > 0, total / np.maximum(count, 1), np.nan)
-        ax = fig.add_subplot(1, len(items), k + 1)
-        im = ax.imshow(
-            grid,
-            aspect="auto",
-            vmin=0,
-            vmax=1,
-            cmap="viridis",
-            extent=(0, budget, len(order) - 0.5, -0.5),
-        )
-        ax.set_yticks(range(len(order)))
-        ax.set_yticklabels(order, fontsize=6)
+        rows = list(summary["complexity"])  # pool order; the target is the last pool task
+        steps, grid = _eval_columns(_seed_dirs(d), rows)
+        ax = fig.add_subplot(nrows, ncols, k + 1)
+        axes.append(ax)
+        if len(steps):
+            mesh = ax.pcolormesh(
+                _edges(steps), np.arange(len(rows) + 1) - 0.5, grid, vmin=0, vmax=1, cmap="viridis"
+            )
+        ax.set_ylim(len(rows) - 0.5, -0.5)  # first pool task on top
+        ax.set_yticks(range(len(rows)))
+        if k % ncols == 0:
+            labels = [f"{n} (target)" if n == summary["target"] else n for n in rows]
+            ax.set_yticklabels(labels, fontsize=8)
+        else:
+            ax.set_yticklabels([])
+        if strategy != "random":
+            for i, name in enumerate(rows):
+                if name in summary["order"]:
+                    pos = summary["order"].index(name) + 1
+                    ax.text(1.02, i, str(pos), transform=ax.get_yaxis_transform(), fontsize=8,
+                            va="center")  # fmt: skip
         ax.set_xlabel("environment steps", fontsize=8)
-        ax.tick_params(axis="x", labelsize=6)
-        ax.set_title(strategy, fontsize=9)
-    fig.subplots_adjust(wspace=0.9)  # room for each panel's own task labels
-    if im is not None:
-        fig.colorbar(im, ax=fig.axes, label="evaluated success rate", shrink=0.8)
-    return _save(fig, path, bbox_inches="tight")
+        ax.tick_params(axis="x", labelsize=8)
+        ax.set_title(f"{strategy} ({len(steps)} evaluations)", fontsize=10)
+    fig.suptitle(
+        f"{summary['pool']}: evaluated success per pool task (number: place in training order)",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0, 0.9, 1))
+    if mesh is not None:
+        cax = fig.add_axes((0.92, 0.15, 0.015, 0.7))
+        cbar = fig.colorbar(mesh, cax=cax)
+        cbar.set_label("evaluated success rate", fontsize=8)
+        cbar.ax.tick_params(labelsize=8)
+    return _save(fig, path)
+
+
+def _point_groups(x: np.ndarray, y: np.ndarray, tol: float = 0.015) -> list[list[int]]:
+    """Indices of tasks whose points coincide (within ``tol`` of each axis' range), by x then y."""
+    span_x = max(float(np.ptp(x)), 1e-12)
+    span_y = max(float(np.ptp(y)), 1e-12)
+    groups: list[list[int]] = []
+    for i in np.lexsort((y, x)):
+        for g in groups:
+            j = g[0]
+            if abs(x[i] - x[j]) <= tol * span_x and abs(y[i] - y[j]) <= tol * span_y:
+                g.append(int(i))
+                break
+        else:
+            groups.append([int(i)])
+    return groups
 
 
 def validation_scatter(validation_jsons: Sequence[str | Path], path: str | Path) -> Path:
-    """Combined complexity vs empirical difficulty, one panel per ``validation.json``."""
+    """Combined complexity vs empirical difficulty, one panel per ``validation.json``.
+
+    Tasks whose points coincide (ties in C and difficulty: e.g. MultiWalker tasks with the same
+    walker count) share one numbered marker; the list under each panel names the tasks per
+    number (the family prefix dropped), so no label overlaps another or leaves the axes.
+    """
+    import textwrap
+
     results = [json.loads(Path(p).read_text()) for p in validation_jsons]
-    fig = _figure(ncols=len(results), width=5.0, height=4.2)
-    for k, res in enumerate(results):
-        ax = fig.add_subplot(1, len(results), k + 1)
-        tasks = res["tasks"]
-        x = [t["combined"] for t in tasks]
-        y = [t["difficulty"] for t in tasks]
-        ax.scatter(x, y, s=18)
-        for t, xi, yi in zip(tasks, x, y, strict=True):
-            ax.annotate(t["name"], (xi, yi), fontsize=5, alpha=0.7)
+    groups_per = []
+    for res in results:
+        x = np.array([t["combined"] for t in res["tasks"]], dtype=np.float64)
+        y = np.array([t["difficulty"] for t in res["tasks"]], dtype=np.float64)
+        groups_per.append((x, y, _point_groups(x, y)))
+    wrap = 78
+    legend_lines = []
+    for res, (_, _, groups) in zip(results, groups_per, strict=True):
+        prefix = f"{res['family']}-"
+        text = []
+        for n, g in enumerate(groups, start=1):
+            names = ", ".join(res["tasks"][i]["name"].removeprefix(prefix) for i in g)
+            text += textwrap.wrap(f"{n}: {names}", wrap, subsequent_indent="    ")
+        legend_lines.append(text)
+    n_lines = max(len(t) for t in legend_lines)
+    plot_h, line_h = 3.6, 0.135  # inches: the axes, one 7.5-pt line of the list
+    fig = _figure(ncols=len(results), width=6.0, height=plot_h + 0.3 + line_h * (n_lines + 1))
+    bottom = (0.3 + line_h * (n_lines + 1)) / fig.get_figheight()  # the list's top
+    frac = 1 / len(results)
+    for k, (res, (x, y, groups)) in enumerate(zip(results, groups_per, strict=True)):
+        ax = fig.add_axes((k * frac + 0.16 * frac, bottom + 0.1, frac * 0.8, 0.82 - bottom))
+        for n, g in enumerate(groups, start=1):
+            gx, gy = float(np.mean(x[g])), float(np.mean(y[g]))
+            ax.scatter([gx], [gy], s=170, color="tab:blue" if len(g) == 1 else "tab:orange",
+                       edgecolors="black", linewidths=0.5, zorder=2)  # fmt: skip
+            ax.annotate(str(n), (gx, gy), ha="center", va="center", fontsize=7, color="white",
+                        fontweight="bold", zorder=3)  # fmt: skip
+        ax.margins(0.08)
         rho = next(r["rho"] for r in res["rows"] if r["metric"] == "combined")
         rho_s = "n/a" if rho is None else f"{rho:.3f}"
-        ax.set_title(f"{res['family']}: Spearman ρ = {rho_s} (K = {res['episodes']})", fontsize=9)
-        ax.set_xlabel("combined complexity C")
-        ax.set_ylabel("difficulty (− random return)")
+        ax.set_title(
+            f"{res['family']}: Spearman ρ = {rho_s} (K = {res['episodes']}), "
+            f"{len(res['tasks'])} tasks at {len(groups)} points",
+            fontsize=9,
+        )
+        ax.set_xlabel("combined complexity C", fontsize=9)
+        ax.set_ylabel("difficulty (− random return)", fontsize=9)
+        ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+        fig.text(
+            0.02 + k / len(results),
+            bottom,
+            f"tasks per marker ({res['family']}-…; orange: several tasks):\n"
+            + "\n".join(legend_lines[k]),
+            fontsize=7.5,
+            family="monospace",
+            va="top",
+        )
     return _save(fig, path)
