@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -90,6 +89,7 @@ from jaxcl.training.program import (
     shared_json,
     strategy_data,
 )
+from jaxcl.training.progress import Progress
 from jaxcl.training.run_dir import (
     check_log_present,
     check_writable,
@@ -472,24 +472,16 @@ class JaxTrainer:
         cfg = self.configs[0]
         self._t0 = time.perf_counter()
         signals = StopSignals().__enter__()
-        show = sys.stdout.isatty() if cfg.progress is None else bool(cfg.progress)
-        bar = None
         total = self.prog.total_episodes
         total_dev = jnp.int32(total)
-        if show:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(
-                total=total,
-                initial=int(self.ctr.episode),
-                unit="ep",
-                desc=f"jax x{len(self.configs)} seeds",
-                dynamic_ncols=True,
-            )
+        desc = f"jax x{len(self.configs)} seeds"
+        # A bar on a terminal, plain lines to stderr every 30 s otherwise (progress=None).
+        bar = Progress(total, int(self.ctr.episode), desc, cfg.progress)
         stopped = None
         try:
             compiled = _PROGRAMS[self._key][2]
             if compiled is None:
+                bar.compiling()
                 t = time.perf_counter()
                 compiled = self._chunk.lower(self.seeds, self.ctr, total_dev, total_dev).compile()
                 self.timers["compile"] += time.perf_counter() - t
@@ -509,16 +501,13 @@ class JaxTrainer:
                 episode = int(self.ctr.episode)
                 if cfg.checkpoint_every and episode % cfg.checkpoint_every == 0:
                     self.save()
-                if bar is not None:
-                    bar.n = episode
-                    bar.refresh()
+                bar.update(episode, int(self.ctr.env_steps), force=episode >= total)
                 if signals.signum is not None:
                     stopped = signals.name
                     break
             self.save()
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
             signals.__exit__()
             try:
                 self.store.close()

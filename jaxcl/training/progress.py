@@ -1,0 +1,77 @@
+"""Progress of the jitted training loop: a tqdm bar on a terminal, plain lines otherwise.
+
+The jitted loop reaches the host only between chunks (``checkpoint_every`` episodes) and spends
+its first seconds compiling, so :class:`Progress` says ``compiling…`` before the first chunk and
+updates at chunk boundaries. When stdout is not a terminal (a log file, a batch job) and progress
+was not switched off, it writes one plain line to stderr when at least ``every_s`` seconds have
+passed since the last one: ``episodes 400/2000, env steps 10000, elapsed 61 s``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    """Progress of one run (or seed group).
+
+    Args:
+        total: episode budget.
+        initial: episodes already done (a resumed run).
+        desc: label, e.g. ``"jax x3 seeds"``.
+        show: True = a tqdm bar, False = nothing, None = a bar when stdout is a terminal and
+            plain lines to stderr otherwise.
+        every_s: seconds between plain lines.
+        stream: where plain lines go (stderr).
+    """
+
+    def __init__(
+        self,
+        total: int,
+        initial: int,
+        desc: str,
+        show: bool | None,
+        every_s: float = 30.0,
+        stream: TextIO | None = None,
+    ):
+        self.total, self.desc, self.every_s = total, desc, every_s
+        self.stream = sys.stderr if stream is None else stream
+        self.t0 = self.last = time.perf_counter()
+        self.bar = None
+        self.plain = show is None and not sys.stdout.isatty()
+        if show or (show is None and not self.plain):
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="ep", desc=desc, dynamic_ncols=True)
+
+    def compiling(self) -> None:
+        """Says that the program is being compiled (the first chunk waits for it)."""
+        if self.bar is not None:
+            self.bar.set_description(f"{self.desc} (compiling…)")
+        elif self.plain:
+            print(f"{self.desc}: compiling…", file=self.stream, flush=True)
+
+    def update(self, episodes: int, env_steps: int, force: bool = False) -> None:
+        """After a chunk: ``episodes`` done and ``env_steps`` taken so far (per seed)."""
+        now = time.perf_counter()
+        if self.bar is not None:
+            self.bar.set_description(self.desc)
+            self.bar.n = episodes
+            self.bar.refresh()
+        elif self.plain and (force or now - self.last >= self.every_s):
+            self.last = now
+            print(
+                f"{self.desc}: episodes {episodes}/{self.total}, env steps {env_steps}, "
+                f"elapsed {now - self.t0:.0f} s",
+                file=self.stream,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+__all__ = ["Progress"]
