@@ -31,6 +31,20 @@ DESCRIPTION = (
     "C = 0.4·H + 0.3·I + 0.3·O) and order MADDPG curricula by it."
 )
 
+
+def _preset_help() -> str:
+    from jaxcl.maddpg.presets import PRESETS
+
+    fields = "; ".join(
+        f"{name}: " + (", ".join(f"{k}={v}" for k, v in over.items()) or "the paper's settings")
+        for name, over in PRESETS.items()
+    )
+    return f"MADDPG preset; the flags below override it ({fields})."
+
+
+#: ``--preset`` (its help lists each preset's MADDPGConfig fields, from the data).
+Preset = Annotated[Literal["paper", "strong"], tyro.conf.arg(help=_preset_help())]
+
 #: ``jaxcl train`` flags that override a MADDPGConfig field (None = the preset's value).
 _MADDPG_FLAGS = (
     "hidden",
@@ -213,20 +227,21 @@ class Train:
     """Agent slots (default: the task's agent count)."""
     l_max: int | None = None
     """Landmark slots, spread (default: the task's landmark count)."""
+    preset: Preset = "strong"
     hidden: tuple[int, ...] | None = None
-    """MADDPG hidden widths (default 128 128)."""
+    """MADDPG hidden widths (paper: 128 128)."""
     batch_size: int | None = None
-    """MADDPG batch size (default 64)."""
+    """MADDPG batch size (paper: 64)."""
     buffer_size: int | None = None
-    """Replay capacity (default 10000)."""
+    """Replay capacity (paper: 10000)."""
     learning_starts: int | None = None
-    """Transitions stored before the first update (default 1000)."""
+    """Transitions stored before the first update (paper: 1000)."""
     update_every: int | None = None
-    """Env steps between update rounds (default 1)."""
+    """Env steps between update rounds (paper: 1)."""
     actor_lr: float | None = None
-    """Actor Adam learning rate (default 1e-3)."""
+    """Actor Adam learning rate (paper: 1e-3)."""
     critic_lr: float | None = None
-    """Critic Adam learning rate (default 1e-3)."""
+    """Critic Adam learning rate (paper: 1e-3)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """jax: one jitted program on the JAX Simple Spread; pettingzoo: the host loop on mpe2."""
 
@@ -236,6 +251,7 @@ class Train:
         return TrainConfig.one_task(
             self.task,
             maddpg={k: getattr(self, k) for k in _MADDPG_FLAGS},
+            preset=self.preset,
             suite=self.suite,
             episodes=self.episodes,
             env_steps=self.env_steps,
@@ -311,6 +327,7 @@ class Curriculum:
     """Resume each seed's run from its newest checkpoint (the budget may grow)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """jax: all seeds in one jitted program; pettingzoo: one host-loop run per seed."""
+    preset: Preset = "paper"
 
     def run(self) -> int:
         from jaxcl.compare import ComparisonConfig, comparison_text, run_comparison
@@ -339,6 +356,7 @@ class Curriculum:
                 jobs=self.jobs,
                 resume=self.resume,
                 backend=self.backend,
+                preset=self.preset,
             )
         )
         if not summary["complete"]:  # stopped by a signal: every seed saved, no summary.json
@@ -351,6 +369,48 @@ class Curriculum:
         return 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Evaluate:
+    """Evaluate a training run's deterministic policy (its newest checkpoint, or --step), or a
+    reference policy, on a Simple Spread task against the four ceilings (random, greedy,
+    braking, assignment), with gap closed = (R - R_random) / (R_assignment - R_random).
+
+    Example: jaxcl evaluate runs/train --episodes 1000 --json
+    """
+
+    run_dir: Annotated[Path | None, tyro.conf.Positional] = None
+    """A jaxcl train run folder (or a curriculum comparison's seed folder)."""
+    task: str | None = None
+    """Task to evaluate on (default: the run's target; needed with --policy)."""
+    policy: Literal["random", "greedy", "braking", "assignment"] | None = None
+    """Instead of a run: a reference policy."""
+    suite: str | None = None
+    """Built-in suite name or suite TOML path to look --task up in."""
+    episodes: int = 1000
+    """Evaluation episodes (the same spawns for the run and the ceilings)."""
+    seed: int = 0
+    """Evaluation seed."""
+    step: int | None = None
+    """Checkpoint step to evaluate (default: the newest)."""
+    json: bool = False
+    """Print one JSON object instead of a paragraph."""
+
+    def run(self) -> int:
+        from jaxcl.evaluation import evaluate, evaluate_text
+
+        row = evaluate(
+            self.run_dir,
+            task=self.task,
+            policy=self.policy,
+            episodes=self.episodes,
+            seed=self.seed,
+            step=self.step,
+            suite=self.suite,
+        )
+        print(json.dumps(row) if self.json else evaluate_text(row))
+        return 0
+
+
 #: Subcommand name -> dataclass with a ``run() -> int`` method.
 SUBCOMMANDS: dict[str, type] = {
     "score": Score,
@@ -358,6 +418,7 @@ SUBCOMMANDS: dict[str, type] = {
     "reproduce": Reproduce,
     "train": Train,
     "curriculum": Curriculum,
+    "evaluate": Evaluate,
 }
 
 

@@ -74,6 +74,9 @@ class ComparisonConfig:
     """Random-policy episodes per pool task for the complexity scores."""
     score_seed: int = 0
     """Seed of those rollouts (the same for every strategy, so every ordering sees the same C)."""
+    preset: str = "paper"
+    """MADDPG preset (``paper`` or ``strong``, :mod:`jaxcl.maddpg.presets`), identical for every
+    strategy; ``maddpg`` overrides apply on top."""
     maddpg: tuple[tuple[str, Any], ...] = ()
     """MADDPGConfig overrides, identical for every strategy."""
     checkpoint_every: int = 100
@@ -235,6 +238,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
             checkpoint_every=cfg.checkpoint_every,
             out=cfg.out / f"seed{seed}",
             maddpg=cfg.maddpg,
+            preset=cfg.preset,
             progress=None if cfg.jobs == 1 else False,
             backend=cfg.backend,
         )
@@ -279,6 +283,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
         "seeds": list(cfg.seeds),
         "threshold": cfg.scheduler.threshold,
         "scheduler": dataclasses.asdict(cfg.scheduler),
+        "preset": cfg.preset,
         "maddpg_overrides": dict(cfg.maddpg),
         "complexity": dict(zip(names, complexity, strict=True)),
         "timeout_steps_to_target": timeout_steps_to_target(

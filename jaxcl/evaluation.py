@@ -185,7 +185,9 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     else:
         actors = learner["state"]["actor_params"]
     actors = jax.tree.map(jnp.asarray, actors)
-    return RunPolicy(config, run.maddpg, run.l_max, actors, int(step), bool(verified))
+    # The settings the run trained with (config.json records them), whatever a preset means now.
+    mcfg = MADDPGConfig(**saved["maddpg_resolved"]) if "maddpg_resolved" in saved else run.maddpg
+    return RunPolicy(config, mcfg, run.l_max, actors, int(step), bool(verified))
 
 
 def evaluate(

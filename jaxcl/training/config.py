@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxcl.curriculum import PoolEntry, SchedulerConfig
 from jaxcl.maddpg import MADDPGConfig
+from jaxcl.maddpg.presets import PRESETS, preset_overrides
 from jaxcl.tasks import Task, get_task, load_suite
 
 #: Training backends (:attr:`TrainConfig.backend`).
@@ -86,6 +87,10 @@ class TrainConfig:
     """Agent slots; None = the largest agent count of the pool."""
     l_max: int | None = None
     """Landmark slots (spread); None = the largest landmark count of the pool."""
+    preset: str = "paper"
+    """MADDPG preset (:data:`jaxcl.maddpg.presets.PRESETS`): ``paper`` (the paper's settings, the
+    library default and the paper-faithful tables') or ``strong`` (the measured stronger
+    learner, the CLI default); ``maddpg`` overrides apply on top of it."""
     maddpg: tuple[tuple[str, Any], ...] = ()
     """MADDPGConfig overrides as ``(field, value)`` pairs (a dict is accepted and sorted)."""
     wandb: bool = False
@@ -116,6 +121,8 @@ class TrainConfig:
 
         if not tasks:
             raise ValueError("tasks: give at least one task")
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {list(BACKENDS)}, got {self.backend!r}")
         if len(set(tasks)) != len(tasks):
@@ -178,6 +185,13 @@ class TrainConfig:
             d["complexity"] = list(self.complexity)
         return json.loads(json.dumps(d))
 
+    def maddpg_overrides(self) -> dict[str, Any]:
+        """The preset's MADDPGConfig fields with this config's own overrides on top."""
+        over = {**preset_overrides(self.preset), **{k: _thaw(v) for k, v in self.maddpg}}
+        if "hidden" in over:
+            over["hidden"] = tuple(over["hidden"])
+        return over
+
     def resolve(self) -> Run:
         """Looks the tasks up and builds the MADDPG config.
 
@@ -198,9 +212,7 @@ class TrainConfig:
                 f"n_max={n_max} is smaller than task {biggest.name!r} with "
                 f"{biggest.n_agents} agents"
             )
-        over = {k: _thaw(v) for k, v in self.maddpg}
-        if "hidden" in over:
-            over["hidden"] = tuple(over["hidden"])
+        over = self.maddpg_overrides()
         if family == "spread":
             most = max(tasks, key=lambda t: t.n_landmarks)
             l_max = most.n_landmarks if self.l_max is None else self.l_max
@@ -240,16 +252,29 @@ def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[st
     """Fields (outside :data:`RESUMABLE_FIELDS`) where a saved config differs from ``config``.
 
     A value equal to the default is no change: ``--actor-lr 0.001`` (the documented default)
-    against a run saved without the flag, or ``--n-max 2`` on a two-agent task.
+    against a run saved without the flag, or ``--n-max 2`` on a two-agent task. MADDPG settings
+    are compared as the values the run trains with (preset, then overrides, then the config
+    defaults), so the same settings reached through a preset or through flags are no change
+    either; a run saved before presets existed used ``paper``.
 
     Returns:
         ``["seed: 0 → 1", ...]``, empty when the run may continue.
     """
     defaults = _defaults(config)
     mine = _normalised(config.to_json(), defaults)
+    saved = dict(saved)
+    resolved = saved.pop("maddpg_resolved", None)
     # Runs saved before ``backend`` existed all ran the host loop.
     saved = _normalised({"backend": "pettingzoo", **saved}, defaults)
     out = []
+    if resolved is not None:
+        # What the run trained with, whatever a preset means today.
+        now = resolved_maddpg(config)
+        for key in sorted(set(now) | set(resolved)):
+            if resolved.get(key, "<absent>") != now.get(key, "<absent>"):
+                out.append(f"maddpg.{key}: {resolved.get(key, '<absent>')!r} → {now.get(key)!r}")
+        if out:
+            return out
     for key in sorted(set(mine) | set(saved)):
         if key in RESUMABLE_FIELDS:
             continue
@@ -257,6 +282,11 @@ def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[st
         if a != b:
             out.append(f"{key}: {a!r} → {b!r}")
     return out
+
+
+def resolved_maddpg(config: TrainConfig) -> dict[str, Any]:
+    """The MADDPGConfig a run trains with, as plain JSON (stored in ``config.json``)."""
+    return json.loads(json.dumps(dataclasses.asdict(config.resolve().maddpg)))
 
 
 def _defaults(config: TrainConfig) -> dict[str, Any]:
@@ -276,10 +306,16 @@ def _defaults(config: TrainConfig) -> dict[str, Any]:
 
 
 def _normalised(d: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:
-    """``d`` (a ``to_json`` form) with every value that equals its default replaced by absence."""
+    """``d`` (a ``to_json`` form) with every value that equals its default replaced by absence;
+    the preset is folded into the MADDPG settings it stands for."""
     d = dict(d)
+    preset = d.pop("preset", "paper")
     if isinstance(d.get("maddpg"), Mapping):
-        d["maddpg"] = {k: v for k, v in d["maddpg"].items() if defaults["maddpg"].get(k) != v}
+        try:
+            effective = {**json.loads(json.dumps(preset_overrides(preset))), **d["maddpg"]}
+        except ValueError:
+            effective = {"preset": preset, **d["maddpg"]}  # unknown preset: always a change
+        d["maddpg"] = {k: v for k, v in effective.items() if defaults["maddpg"].get(k) != v}
     for key in ("n_max", "l_max"):
         if key in defaults and d.get(key) == defaults[key]:
             d[key] = None

@@ -13,7 +13,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from jaxcl.training.config import TrainConfig, config_differences
+from jaxcl.training.config import TrainConfig, config_differences, resolved_maddpg
 
 
 def check_writable(out: Path) -> None:
@@ -81,5 +81,6 @@ def write_config(out: Path, config: TrainConfig) -> None:
     """Writes ``out/config.json`` atomically."""
     path = Path(out) / "config.json"
     tmp = path.with_name("config.json.tmp")
-    tmp.write_text(json.dumps(config.to_json(), indent=2) + "\n")
+    record = {**config.to_json(), "maddpg_resolved": resolved_maddpg(config)}
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
     os.replace(tmp, path)

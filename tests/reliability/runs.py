@@ -18,7 +18,7 @@ POOL = str(Path(__file__).with_name("tiny_pool.toml"))
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
 TINY = [
     "--hidden", "16", "16", "--batch-size", "8", "--buffer-size", "200",
-    "--learning-starts", "16", "--eval-episodes", "2",
+    "--learning-starts", "16", "--eval-episodes", "2", "--preset", "paper",
 ]  # fmt: skip
 
 

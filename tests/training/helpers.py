@@ -50,5 +50,8 @@ def tiny_cli_args(out, *extra):
         "2",
         "--backend",
         "pettingzoo",
+        # The CLI's default is the strong preset; these tests mirror tiny_config (paper).
+        "--preset",
+        "paper",
         *extra,
     ]

@@ -59,7 +59,8 @@ def test_out_with_a_different_config_is_refused(tmp_path, capsys):
     assert main(tiny_cli_args(out, "--episodes", "1")) == 2
     line = _error_line(capsys)
     assert "different config (seed: 7 → 0)" in line and "refusing to overwrite" in line
-    assert sorted(p.name for p in out.iterdir()) == ["config.json"]
+    # Only the folder lock (an empty file the OS unlocks) is new; the run files are untouched.
+    assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json"]
 
 
 def test_nan_stops_with_exit_3(tmp_path, capsys, monkeypatch):
