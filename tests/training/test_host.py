@@ -38,7 +38,10 @@ def test_metrics_jsonl_and_config(tmp_path):
     saved = json.loads((out / "config.json").read_text())
     resolved = saved.pop("maddpg_resolved")  # what the run trains with, beside its config
     assert saved == cfg.to_json() and saved["maddpg"]["hidden"] == [16, 16]
-    assert resolved["hidden"] == [16, 16] and resolved["buffer_size"] == cfg.resolve().maddpg.buffer_size
+    assert (
+        resolved["hidden"] == [16, 16]
+        and resolved["buffer_size"] == cfg.resolve().maddpg.buffer_size
+    )
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["3", "6"]
 
 
