@@ -182,9 +182,15 @@ class Reproduce:
     """Spread on the JAX Simple Spread, or everything on the real PettingZoo envs."""
 
     def run(self) -> int:
-        from jaxcl.reproduce import SIZES, reproduce
+        from jaxcl.reproduce import SIZES, Stopped, reproduce
 
-        reproduce(self.out, SIZES[self.size], self.seed, self.backend)
+        try:
+            reproduce(self.out, SIZES[self.size], self.seed, self.backend)
+        except Stopped as stop:
+            import signal
+
+            print(f"stopped by {stop.args[0]}; no report written", file=sys.stderr)
+            return 128 + int(getattr(signal, stop.args[0]))
         return 0
 
 

@@ -442,13 +442,18 @@ def run_strategies(
         **kwargs: every other :class:`ComparisonConfig` field (budget_steps, seeds, ...).
 
     Returns:
-        The summaries, in ``strategies`` order.
+        The summaries, in ``strategies`` order; if a comparison was stopped by a signal, the list
+        ends with its incomplete summary (``"complete": False``) and later strategies are not
+        started.
     """
     out = Path(out)
-    return [
-        run_comparison(ComparisonConfig(pool=pool, strategy=s, out=out / s, **kwargs))
-        for s in strategies
-    ]
+    summaries = []
+    for s in strategies:
+        cfg = ComparisonConfig(pool=pool, strategy=s, out=out / s, **kwargs)
+        summaries.append(run_comparison(cfg))
+        if not summaries[-1].get("complete", True):
+            break
+    return summaries
 
 
 def comparison_markdown(summaries: Sequence[Mapping]) -> str:

@@ -28,6 +28,11 @@ from jaxcl.tasks import load_suite
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks, validate_suite
 
 
+class Stopped(Exception):
+    """A curriculum stage was stopped by a signal (its name in ``args[0]``); nothing after it
+    ran and no report was written."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ReproduceSize:
     """Sizes of one reproduce run."""
@@ -172,6 +177,9 @@ def reproduce(
             scheduler=SchedulerConfig(timeout=size.curriculum_timeout),
             backend=backend,
         )
+        stopped = [c for c in comparisons[pool] if not c.get("complete", True)]
+        if stopped:  # SIGTERM/SIGINT: every seed saved; no report that looks complete
+            raise Stopped(stopped[0]["stopped"])
         stages.finish()
 
     stages.start("figures")

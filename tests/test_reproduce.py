@@ -52,3 +52,25 @@ def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
     for strategy in ("complexity", "parameter", "random", "reverse", "target"):
         assert f"| {strategy} |" in text
     assert (report.parent / "figures" / "spread-curriculum_learning_curves.png").exists()
+
+
+def test_a_stopped_curriculum_stage_writes_no_report_and_exits_143(tmp_path, monkeypatch):
+    # Reliability row 4 for reproduce: a comparison stopped by SIGTERM returns an incomplete
+    # summary; reproduce must not write a report that looks complete, and exit 128 + SIGTERM.
+    import jaxcl.reproduce as rep
+    from jaxcl.cli import main
+
+    monkeypatch.setattr(rep, "score_tasks", lambda *a, **k: [])
+    monkeypatch.setattr(
+        rep, "validate_suite", lambda name, *a, **k: {"spread": {}, "multiwalker": {}}
+    )
+    calls = []
+
+    def stopped(pool, strategies, out, **kw):
+        calls.append(pool)
+        return [{"complete": False, "stopped": "SIGTERM", "out": str(out)}]
+
+    monkeypatch.setattr(rep, "run_strategies", stopped)
+    assert main(["reproduce", "--out", str(tmp_path / "r")]) == 143
+    assert calls == ["spread-curriculum"]  # nothing after the stopped stage
+    assert not (tmp_path / "r" / "report.md").exists()
