@@ -339,12 +339,7 @@ class Curriculum:
         from jaxcl.compare import ComparisonConfig, comparison_text, run_comparison
         from jaxcl.curriculum import SchedulerConfig
 
-        try:
-            seeds = tuple(int(s) for s in self.seeds.split(",") if s.strip())
-        except ValueError as err:
-            raise ValueError(
-                f"--seeds: expected comma-separated integers, got {self.seeds!r}"
-            ) from err
+        seeds = _parse_seeds(self.seeds)
         summary = run_comparison(
             ComparisonConfig(
                 pool=self.pool,
@@ -428,12 +423,71 @@ SUBCOMMANDS: dict[str, type] = {
 }
 
 
+#: Seeds every command accepts: ``0 <= seed <= 2**32 − 1`` (JAX keys and NumPy seed sequences
+#: both take any such value; larger ones overflowed inside JAX with a traceback).
+SEED_MAX = 2**32 - 1
+
+
+def _one_line(box: str) -> str:
+    """tyro's boxed parse error as one line: the box's first paragraph, borders stripped."""
+    lines = []
+    for raw in box.splitlines()[1:]:  # the first line is the box's title bar
+        line = raw.strip().strip("│╭╮╰╯").strip()
+        if not line or set(line) <= set("─"):
+            if lines:
+                break
+            continue
+        lines.append(line)
+    return " ".join(" ".join(lines).split()) or "invalid arguments (see jaxcl --help)"
+
+
+def _parse(argv: list[str] | None):
+    """Parses the command line; a parse error is one line on stderr and exit 2 (tyro prints a
+    multi-line box by default), ``--help`` is printed as tyro formats it."""
+    import contextlib
+    import io
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.extras.subcommand_cli_from_dict(
+                SUBCOMMANDS, prog="jaxcl", description=DESCRIPTION, args=argv
+            )
+    except SystemExit as exc:
+        if exc.code in (0, None):
+            sys.stderr.write(captured.getvalue())
+            raise
+        print(f"jaxcl: error: {_one_line(captured.getvalue())}", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR) from None
+
+
+def _check_seeds(cmd) -> None:
+    seeds = [("--seed", getattr(cmd, "seed", 0))]
+    if isinstance(getattr(cmd, "seeds", None), str):
+        seeds += [("--seeds", s) for s in _parse_seeds(cmd.seeds)]
+    for flag, seed in seeds:
+        if not 0 <= seed <= SEED_MAX:
+            raise ValueError(f"{flag}: expected an integer in [0, 2**32 - 1], got {seed}")
+
+
+def _parse_seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise ValueError(f"--seeds: expected comma-separated integers, got {text!r}") from None
+    if not seeds:
+        raise ValueError(f"--seeds: give at least one seed (e.g. 0,1,2), got {text!r}")
+    return seeds
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jaxcl`` console script; returns the exit status."""
-    cmd = tyro.extras.subcommand_cli_from_dict(
-        SUBCOMMANDS, prog="jaxcl", description=DESCRIPTION, args=argv
-    )
     try:
+        cmd = _parse(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        _check_seeds(cmd)
         return int(cmd.run() or 0)
     except (ValueError, OSError) as err:
         print(f"jaxcl: error: {err}", file=sys.stderr)

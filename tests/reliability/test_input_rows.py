@@ -90,3 +90,44 @@ def test_a_npy_file_is_named_as_such(tmp_path):
 
 def test_a_directory_is_named_as_such(tmp_path):
     _one_line_error(_run("score", str(tmp_path)), "is a directory")
+
+
+# Row 8: huge seeds overflowed inside JAX (traceback, exit 1, an empty --out left behind).
+@pytest.mark.parametrize(
+    ("command", "seed"), [("train", str(2**70)), ("curriculum", str(2**63)), ("score", "-1")]
+)
+def test_out_of_range_seeds_are_one_line_and_create_nothing(tmp_path, command, seed):
+    out = tmp_path / "out"
+    args = {
+        "train": ["train", "--task", "spread-n2-m2-lr0.5", "--episodes", "1", "--seed", seed],
+        "curriculum": ["curriculum", "--seeds", f"0,{seed}", "--budget-steps", "50"],
+        "score": ["score", "--suite", "spread-curriculum", "--episodes", "1", "--seed", seed],
+    }[command]
+    res = _run(*args, *(["--out", str(out)] if command != "score" else []))
+    _one_line_error(res, "expected an integer in [0, 2**32 - 1]")
+    assert not out.exists()
+
+
+def test_an_empty_seed_list_says_so():
+    _one_line_error(_run("curriculum", "--seeds", ",", "--out", "unused"), "give at least one seed")
+
+
+# Row 13: tyro's 5-14-line boxes are one line on stderr, exit 2.
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["score", "x.npz", "--n-goals", "abc"], "--n-goals"),
+        (["score", "x.npz", "--weights", "1", "2"], "Expected 3 values"),
+        (["score", "--bogus"], "Unrecognized options: --bogus"),
+        (["curriculum", "--strategy", "best"], "invalid choice 'best'"),
+        (["train"], "--task"),
+    ],
+)
+def test_parse_errors_are_one_line(args, needle):
+    err = _one_line_error(_run(*args), needle)
+    assert not set(err) & set("│╭╮╰╯─")
+
+
+def test_help_is_still_the_full_help():
+    res = _run("train", "--help")
+    assert res.returncode == 0 and "--preset" in res.stdout and len(res.stdout.splitlines()) > 20
