@@ -7,8 +7,9 @@
   (``benchmarks/learner_ablation.py``, ``experiments/results/learner_ablation/``,
   ``experiments/RESULTS.md``): a replay buffer as large as the run (1e6 transitions) sampled at
   16 transitions per env step (batch 64 every 4 env steps) instead of 64 — kept data, not more
-  updates, is what moved 3/3 — and the TD3 refinements of MATD3 (twin critics, target-policy
-  smoothing 0.2 clipped at 0.5, actor and targets every second update).
+  updates, is what moved 3/3 — the TD3 refinements of MATD3 (twin critics, target-policy
+  smoothing 0.2 clipped at 0.5, actor and targets every second update) and layer norm in the
+  critic, which on 3/3 turned "brakes but leaves a landmark uncovered" into success.
 
 A preset is resolved before the user's own overrides (``--buffer-size`` etc. win), and the
 resolved config is what a run stores, so a run never depends on what a preset means later.
@@ -31,6 +32,7 @@ PRESETS: MappingProxyType[str, MappingProxyType[str, Any]] = MappingProxyType(
                 "target_noise": 0.2,
                 "target_noise_clip": 0.5,
                 "policy_delay": 2,
+                "critic_layer_norm": True,
             }
         ),
     }
