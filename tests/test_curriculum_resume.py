@@ -80,6 +80,7 @@ def test_same_budget_for_every_strategy_and_smoke_cli(tmp_path, capsys):
     assert "final target return" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_sigkill_mid_curriculum_then_resume_matches_an_uninterrupted_run(tmp_path):
     pool = tmp_path / "pool.toml"
     pool.write_text(POOL)

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from jaxcl.reproduce import ReproduceSize, reproduce, tied_groups
 
 
@@ -35,6 +37,7 @@ def test_tied_groups():
     assert tied_groups([("x", 0.1), ("y", 0.2)]) == []
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
     # 100 env steps per run: below learning_starts, so no update is compiled; a smoke size.
     size = ReproduceSize(

@@ -219,6 +219,7 @@ AGREE_EPISODES = 200
 Z_MAX = 4.0
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_backends_agree_within_sampling_error():
     """Per-task means of H, I, O, C, return and success from independent episodes on each side.
 
@@ -283,6 +284,7 @@ print(json.dumps(dict(diff=diff, rdiff=rdiff, programs=programs)))
 """
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_task_axis_sharded_over_two_devices_equals_one_device():
     import json
     import os

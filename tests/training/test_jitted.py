@@ -219,6 +219,7 @@ def test_strategies_share_one_program_and_random_uses_the_scheduler_seed(tmp_pat
     assert tasks2 != tasks  # the scheduler seed drives the draws (12 draws from 2 tasks)
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_checkpoints_on_time_after_resuming_from_an_odd_step(tmp_path):
     out = tmp_path / "run"
     train(jax_config(out, episodes=4))  # budget < checkpoint_every: saved at 4
@@ -262,6 +263,7 @@ def test_resume_refuses_another_config(tmp_path):
         train(jax_config(out, episodes=12, seed=3), resume=True)
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_nonfinite_update_stops_before_saving(tmp_path, monkeypatch):
     real = program.make_update
 
@@ -354,6 +356,7 @@ print(json.dumps(dict(devices=[s["devices"] for s in summ], spec=str(sharding.sp
 """
 
 
+@pytest.mark.slow  # default-suite budget: a faster test covers the same path
 def test_sharded_seeds_equal_one_device(tmp_path, runs):
     """The fixture's 2-seed group, rerun with the seed axis sharded over 2 (forced host) devices."""
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
