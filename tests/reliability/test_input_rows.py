@@ -1,27 +1,14 @@
 """Reliability rows about user input (rows 7, 8, 13, 14 and the misleading messages): each one
 reproduces what a careful user typed and asserts one line on stderr, exit 2, nothing created."""
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from .runs import run
 
 
-def _run(*args, cwd=None):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run(
-        [sys.executable, "-m", "jaxcl.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=cwd,
-        timeout=120,
-    )
+def _run(*args):
+    return run(list(args), timeout=120)
 
 
 def _one_line_error(res, *needles):
