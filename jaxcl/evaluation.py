@@ -223,11 +223,12 @@ def evaluate(
     if policy is not None and policy not in CEILINGS:
         raise ValueError(f"--policy: expected one of {list(CEILINGS)}, got {policy!r}")
     loaded = load_policy(run_dir, step) if run_dir is not None else None
+    if loaded is not None and suite is None:
+        suite = loaded.config.suite  # a run's tasks are looked up where the run found them
     if task is None:
         if loaded is None:
             raise ValueError("--task: needed with --policy")
         task = loaded.config.target_task
-        suite = loaded.config.suite
     spec = get_task(task, suite)
     if not isinstance(spec, SpreadTask):
         raise ValueError(f"--task: {task!r} is not a Simple Spread task (evaluate runs spread)")
