@@ -86,6 +86,7 @@ from jaxcl.training.program import (
     make_chunk,
     make_init,
     resolve_group,
+    set_progress_sink,
     shared_json,
     strategy_data,
 )
@@ -477,6 +478,7 @@ class JaxTrainer:
         desc = f"jax x{len(self.configs)} seeds"
         # A bar on a terminal, plain lines to stderr every 30 s otherwise (progress=None).
         bar = Progress(total, int(self.ctr.episode), desc, cfg.progress)
+        set_progress_sink(bar.update)  # reports from inside the program, every few episodes
         stopped = None
         try:
             compiled = _PROGRAMS[self._key][2]
@@ -507,6 +509,7 @@ class JaxTrainer:
                     break
             self.save()
         finally:
+            set_progress_sink(None)
             bar.close()
             signals.__exit__()
             try:

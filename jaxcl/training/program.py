@@ -245,6 +245,25 @@ def strategy_data(prog: Program) -> tuple[jax.Array, jax.Array, jax.Array]:
     return jnp.asarray(order), jnp.int32(len(prog.order)), jnp.bool_(random)
 
 
+#: Episodes between the progress reports the chunk sends to the host from inside the program.
+PROGRESS_EVERY = 20
+#: Where those reports go: ``fn(episodes_done, env_steps)`` or None (set by the trainer).
+_progress_sink: list = [None]
+
+
+def set_progress_sink(fn) -> None:
+    """Routes the in-program progress reports of every chunk to ``fn(episodes, env_steps)``
+    (None = drop them). The program calls back every :data:`PROGRESS_EVERY` episodes through
+    ``jax.debug.callback``, so a bar moves within a chunk, not only between chunks."""
+    _progress_sink[0] = fn
+
+
+def _report(episode, env_steps) -> None:
+    sink = _progress_sink[0]
+    if sink is not None:
+        sink(int(episode), int(env_steps))
+
+
 def make_chunk(prog: Program):
     """``chunk(seeds: SeedCarry [S], ctr, total [], stop_at []) -> (seeds, ctr, EpisodeLog [E])``,
     jitted.
@@ -442,8 +461,14 @@ def make_chunk(prog: Program):
     def chunk(seeds: SeedCarry, ctr: Counters, total: jax.Array, stop_at: jax.Array):
         def body(c, _):
             seeds, ctr = c
-            seeds, ctr, log = jax.lax.cond(
-                ctr.episode < stop_at, run_episode, skip, seeds, ctr, total
+            ran = ctr.episode < stop_at
+            seeds, ctr, log = jax.lax.cond(ran, run_episode, skip, seeds, ctr, total)
+            jax.lax.cond(
+                ran & (ctr.episode % PROGRESS_EVERY == 0),
+                lambda e, n: jax.debug.callback(_report, e, n),
+                lambda e, n: None,
+                ctr.episode,
+                ctr.env_steps,
             )
             return (seeds, ctr), log
 
