@@ -179,8 +179,12 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     )
     learner, meta = out["learner"], dict(out["meta"])
     if meta.get("backend") == "jax":
-        outs = [str(Path(c["out"])) for c in meta.get("configs", [])]
-        index = outs.index(str(run_dir)) if str(run_dir) in outs else 0
+        # A group checkpoint holds every seed: pick this folder's by its seed (a path match
+        # would silently fall back when the folder is named relative vs absolute).
+        seeds = [int(c["seed"]) for c in meta.get("configs", [])]
+        if config.seed not in seeds:
+            raise ValueError(f"{ckpt}: holds seeds {seeds}, not {run_dir}'s seed {config.seed}")
+        index = seeds.index(config.seed)
         actors = jax.tree.map(lambda x: x[index], learner["seeds"]["learner"]["actor_params"])
     else:
         actors = learner["state"]["actor_params"]

@@ -90,3 +90,23 @@ def test_errors_name_what_is_wrong(tiny_run, tmp_path):
         evaluate(tmp_path)
     with pytest.raises(ValueError, match="--task: 'tiny-mw2' is not a Simple Spread task"):
         evaluate(policy="random", task="tiny-mw2", suite=TINY)
+
+
+def test_a_seed_folder_of_a_group_gets_its_own_seeds_actors(tmp_path, monkeypatch):
+    # Two seeds in one JAX program share D/checkpoints; each seed folder must load its own
+    # actors, also when the folder is named by a relative path.
+    from jaxcl.training import JaxTrainer, same_seed_group
+
+    base = TrainConfig(
+        tasks=("tiny-n2-m2",), suite=TINY, episodes=4, eval_every=0, eval_episodes=1,
+        checkpoint_every=4, out=tmp_path / "g" / "seed0", progress=False,
+        maddpg={"hidden": (8,), "batch_size": 8, "buffer_size": 64, "learning_starts": 8},
+    )  # fmt: skip
+    trainer = JaxTrainer(same_seed_group(base, [3, 5], tmp_path / "g"), tmp_path / "g")
+    trainer.run()
+    actors = trainer.seeds.learner.actor_params
+    monkeypatch.chdir(tmp_path)
+    for s, seed in enumerate((3, 5)):
+        got = load_policy(Path("g") / f"seed{seed}").actor_params
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(actors), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b[s]))
