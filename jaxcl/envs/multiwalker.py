@@ -2,7 +2,7 @@
 
 ``multiwalker_v10`` (PettingZoo 1.28) reports reaching ``max_cycles`` as **truncation** and keeps
 natural endings (a fall, the package dropping, arrival) as terminations — what jaxcl used to fake
-on ``multiwalker_v9`` by building it with ``max_cycles + 1``. The adapter keeps two things of its
+on ``multiwalker_v9`` by building it with ``max_cycles + 1``. The adapter adds a few things of its
 own, none of them touching dynamics or rewards:
 
 * **Termination wins.** When a walker terminates on the step that also reaches ``max_cycles``,
@@ -16,22 +16,72 @@ own, none of them touching dynamics or rewards:
   ``position_scale = "package_length"``. Adjacent walkers sit ``10 · 14/30 / package_length``
   apart: 0.510 for 2 walkers (just above θ = 0.5), 0.340 for 3, 0.255 for 4, 0.204 for 5.
 
-Success: the episode ends (arrival, truncation, or every walker done) with no walker having
-fallen and the package neither on the ground nor behind the start. The package's forward
-displacement (``package.x`` now minus at reset, Box2D world units; a terrain step is 14/30) is
+**Success** (DESIGN.md §3): the episode ends (arrival, truncation, or every walker done) with no
+walker fallen and the package neither on the ground nor behind ``x = 0``, **and** the package has
+moved forward by at least :data:`SUCCESS_SHARE` (a quarter) of the course:
+``package_displacement >= SUCCESS_SHARE · course_length``. The course runs from the package's
+start (``x₀ = TERRAIN_STEP · (TERRAIN_STARTPAD / 2 + WALKER_SEPERATION · (N − 1) / 2)``, the
+middle of the walker row: 9.33 Box2D units for 3 walkers) to the env's arrival line
+(``(terrain_length − TERRAIN_GRASS) · TERRAIN_STEP``: 88.67 for terrain 200), so 79.33 units, 5.8
+package lengths, for the default task (a quarter: 19.83); arriving always counts. The package's
+forward displacement (``package.x`` now minus at reset, Box2D world units) is
 :attr:`MultiWalkerTaskEnv.package_displacement`.
+
+Why a quarter (measured with ``benchmarks/multiwalker_displacement.py``, default task, 3 walkers,
+50 episodes each): a zero-action policy falls after 90–137 steps with the package 1.91 ± 0.41
+units forward (at most 2.29, 2.9 % of the course); a uniform random policy falls after ≈ 85 steps
+with 0.15 ± 0.55 (at most 1.34, 1.7 %), and its 2 episodes in 50 that reached 500 steps without a
+fall — successes under the old "no fall" rule — moved the package *backwards* (−1.15, −1.52).
+A quarter is ≈ 9× anything those policies reach, so no standing or shuffling policy passes, and it
+is reachable within the default 500 steps by a slow genuine gait: gymnasium's scripted
+BipedalWalker gait (the same walker body, alone, no package) covers 22–24 units in 500 steps when
+it does not fall (6 of 10 episodes), so a quarter of the default course takes it ≈ 420 steps; the
+whole course in 500 steps would need ≈ 3.4× that speed, so "a quarter" asks for walking, not for
+finishing. (The same gait run by each walker under the package has no notion of it and falls:
+48 of 50 episodes, +2.1 units on average.) The share is a constant of the family, like spread's
+0.1 landmark radius, not a task parameter: task records are exactly the PettingZoo constructor's
+arguments. A task whose ``max_cycles`` is too short to walk a quarter of its course cannot be
+solved: the curriculum pool keeps 500 steps for courses of 21–79 units; the validation suite's
+300-step tasks on terrain 200 need ≈ 1.4× the scripted gait's speed.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pettingzoo
+from pettingzoo.sisl.multiwalker.multiwalker_base import (
+    TERRAIN_GRASS,
+    TERRAIN_STARTPAD,
+    TERRAIN_STEP,
+    WALKER_SEPERATION,
+)
 
 from jaxcl.envs.base import TaskEnv
 from jaxcl.tasks import MultiWalkerTask
 
 #: PettingZoo registry id of the wrapped environment.
 ENV_ID = "sisl/multiwalker-v10"
+
+#: Share of the course (package start to arrival line) the package must move forward for an
+#: episode without a fall to count as a success; see the module docstring for why a quarter.
+SUCCESS_SHARE = 0.25
+
+
+def course_length(task: MultiWalkerTask) -> float:
+    """Distance from the package's start to the env's arrival line, in Box2D world units.
+
+    The package starts above the middle of the walker row, ``x₀ = TERRAIN_STEP · (TERRAIN_STARTPAD
+    / 2 + WALKER_SEPERATION · (N − 1) / 2)``; the env ends the episode as arrival once
+    ``package.x > (terrain_length − TERRAIN_GRASS) · TERRAIN_STEP``. Default task: 88.67 − 9.33 =
+    79.33 (a terrain step is 14/30 units).
+    """
+    start = TERRAIN_STEP * (TERRAIN_STARTPAD / 2 + WALKER_SEPERATION * (task.n_walkers - 1) / 2)
+    return (task.terrain_length - TERRAIN_GRASS) * TERRAIN_STEP - start
+
+
+def success_displacement(task: MultiWalkerTask) -> float:
+    """Forward package displacement (Box2D units) a success needs: ``SUCCESS_SHARE · course``."""
+    return SUCCESS_SHARE * course_length(task)
 
 
 class MultiWalkerTaskEnv(TaskEnv):
@@ -92,8 +142,10 @@ class MultiWalkerTaskEnv(TaskEnv):
 
     @property
     def success(self) -> bool:
-        return not self.fell
+        """No fall, and the package moved forward by :func:`success_displacement` or more."""
+        return not self.fell and self.package_displacement >= success_displacement(self.task)
 
     @property
     def package_displacement(self) -> float:
+        """``package.x`` now minus at reset, Box2D world units (forward is positive)."""
         return float(self.base.package.position.x) - self._start_x

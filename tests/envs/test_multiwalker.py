@@ -1,10 +1,13 @@
-"""MultiWalker adapter: PettingZoo API, truncation at max_cycles, falls, normalised positions."""
+"""MultiWalker adapter: PettingZoo API, truncation at max_cycles, falls, normalised positions,
+success = no fall and a quarter of the course walked."""
 
 import numpy as np
 import pytest
+from pettingzoo.sisl.multiwalker.multiwalker_base import TERRAIN_GRASS, TERRAIN_STEP
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from jaxcl.envs import MultiWalkerTaskEnv, make_env
+from jaxcl.envs.multiwalker import SUCCESS_SHARE, course_length, success_displacement
 from jaxcl.tasks import MultiWalkerTask
 
 ZERO = np.zeros(4, np.float32)
@@ -27,6 +30,14 @@ def _random_until_fall(task, seeds=range(20)):
         if not env.alive().all():
             return env, seed, steps, out, rng
     pytest.fail("no walker fell")
+
+
+def _shift_forward(env, dx):
+    """Moves the package and every walker body (hull and legs) ``dx`` Box2D units forward, as one
+    rigid translation of the real env's bodies: the walkers stand where they stood, further on."""
+    base = env.unwrapped.env
+    for body in [base.package] + [b for w in base.walkers for b in (w.hull, *w.legs)]:
+        body.position = (body.position.x + dx, body.position.y)
 
 
 @pytest.mark.parametrize("n", [2, 3])
@@ -58,9 +69,9 @@ def test_max_cycles_is_truncation_not_termination():
     assert set(term) == set(trunc) == set(env.possible_agents)
     assert not any(term.values()) and all(trunc.values())
     assert env.agents == []
-    # Zero actions: the walkers stand, so the episode succeeded and every walker is alive.
-    assert env.alive().all() and env.success
-    assert np.isfinite(env.package_displacement)
+    # Zero actions: the walkers stand and every walker is alive, but standing is no success.
+    assert env.alive().all() and not env.fell and not env.success
+    assert abs(env.package_displacement) < 0.5
 
 
 def test_max_cycles_setter_reaches_the_real_env():
@@ -165,3 +176,82 @@ def test_make_env_returns_the_adapter():
     o1, _ = env.reset()
     o2, _ = make_env(MultiWalkerTask("t"), seed=3).reset()
     np.testing.assert_array_equal(o1["walker_0"], o2["walker_0"])
+
+
+@pytest.mark.parametrize(("n", "terrain"), [(2, 75), (3, 200), (5, 100)])
+def test_course_runs_from_the_package_start_to_the_arrival_line(n, terrain):
+    task = MultiWalkerTask("t", n_walkers=n, terrain_length=terrain)
+    env = make_env(task)
+    env.reset(seed=0)
+    # The env ends an episode as arrival once package.x > (terrain_length - TERRAIN_GRASS) * step.
+    end = (terrain - TERRAIN_GRASS) * TERRAIN_STEP
+    start = env.unwrapped.env.package.position.x
+    assert course_length(task) == pytest.approx(end - start, abs=1e-5)
+    assert success_displacement(task) == pytest.approx(SUCCESS_SHARE * (end - start), abs=1e-5)
+
+
+def test_default_course_and_share():
+    # 3 walkers: the package starts at 14/30 * (10 + 10) = 9.33 and arrives past 14/30 * 190.
+    task = MultiWalkerTask("t")
+    assert course_length(task) == pytest.approx(79.333, abs=1e-3)
+    assert success_displacement(task) == pytest.approx(19.833, abs=1e-3)
+
+
+def test_displacement_is_the_real_package_x_change():
+    env = make_env(MultiWalkerTask("t", max_cycles=40))
+    env.reset(seed=4)
+    base = env.unwrapped.env
+    x0 = float(base.package.position.x)
+    rng = np.random.default_rng(4)
+    while env.agents:
+        env.step({a: rng.uniform(-1, 1, 4).astype(np.float32) for a in env.agents})
+        assert env.package_displacement == pytest.approx(base.package.position.x - x0, abs=1e-9)
+
+
+@pytest.mark.parametrize(("margin", "success"), [(0.5, True), (-0.5, False)])
+def test_forward_displacement_counts_from_a_quarter_of_the_course(margin, success):
+    # Shortest course for 3 walkers (terrain 60: 23.33 - 9.33 = 14 units, a quarter 3.5). The real
+    # env's bodies are moved forward together; with zero actions they stand for the 10 steps.
+    task = MultiWalkerTask("t", terrain_length=60, max_cycles=10)
+    env = make_env(task)
+    env.reset(seed=0)
+    x0 = float(env.unwrapped.env.package.position.x)
+    _shift_forward(env, success_displacement(task) + margin)
+    while env.agents:
+        _, _, term, trunc, _ = _zero_step(env)
+    assert all(trunc.values()) and not any(term.values())  # ran to max_cycles, no fall
+    assert env.alive().all() and not env.fell
+    assert env.package_displacement == pytest.approx(
+        env.unwrapped.env.package.position.x - x0, abs=1e-9
+    )
+    assert env.package_displacement == pytest.approx(success_displacement(task) + margin, abs=0.05)
+    assert env.success is success
+
+
+def test_arrival_is_a_success():
+    # Past the arrival line the env terminates every walker (not truncation): the course is done.
+    task = MultiWalkerTask("t", terrain_length=80, max_cycles=10)
+    env = make_env(task)
+    env.reset(seed=0)
+    _shift_forward(env, course_length(task) + 0.5)
+    _, _, term, trunc, _ = _zero_step(env)
+    assert env.agents == [] and all(term.values()) and not any(trunc.values())
+    assert not env.fell and env.package_displacement > course_length(task)
+    assert env.success
+
+
+def test_a_fall_is_never_a_success_even_far_forward():
+    # Moved past a quarter of the course, then random actions until a walker falls.
+    task = MultiWalkerTask("t", max_cycles=300)
+    env = make_env(task)
+    for seed in range(20):
+        env.reset(seed=seed)
+        _shift_forward(env, success_displacement(task) + 3.0)
+        rng = np.random.default_rng(seed)
+        while env.agents and env.alive().all():
+            env.step({a: rng.uniform(-1, 1, 4).astype(np.float32) for a in env.agents})
+        if not env.alive().all() and env.package_displacement >= success_displacement(task):
+            break
+    else:
+        pytest.fail("no fall ahead of the success line")
+    assert env.fell and not env.success

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from jaxcl.envs import Trajectories, make_env, random_policy, rollout, score_task
+from jaxcl.envs.multiwalker import success_displacement
 from jaxcl.metrics import coordination_complexity
 from jaxcl.tasks import MultiWalkerTask, SpreadTask
 
@@ -52,13 +53,14 @@ def test_multiwalker_specifics():
     tr = rollout(WALKERS, 4, seed=0)
     assert tr.position_scale == "package_length"
     assert np.isfinite(tr.package_displacement).all()
-    # An episode that succeeded ran to max_cycles (terrain 80 is not crossed by chance) and kept
-    # every walker alive to the end; a failed one ended with at least one walker not alive.
+    # Success needs every walker alive at the end and a quarter of the course walked (5.83 units
+    # on terrain 80), which random actions do not reach; an episode that ended before max_cycles
+    # without arrival ended with a fall.
+    need = success_displacement(WALKERS)
     for e in range(4):
         last = tr.alive[e, tr.length[e]]
-        if tr.success[e]:
-            assert tr.length[e] == WALKERS.max_cycles and last.all()
-        else:
+        assert not tr.success[e] and tr.package_displacement[e] < need
+        if tr.length[e] < WALKERS.max_cycles:
             assert not last.all()
 
 
