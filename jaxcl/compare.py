@@ -7,17 +7,24 @@ and on every pool task, and writes ``DIR/summary.json``:
 
 * per seed (:func:`summarize_run`, read back from the run's ``metrics.jsonl``): final target
   return / success rate / package displacement (MultiWalker), env steps and episodes until the
-  target's evaluated success rate first exceeded the threshold (``null`` if never), completion
+  target's evaluated success rate first exceeded the threshold (``null`` if never), the same
+  time with its censoring for survival statistics (``time_to_threshold``: the budget when never,
+  ``threshold_observed``), the area under the target-success curve (``target_auc``), completion
   rate (fraction of pool tasks whose evaluated success rate exceeded the threshold at some
   evaluation — strict ``>``, as the advance rule), how far the scheduler got through its order,
   and the advance events;
 * aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a 95 % CI
   of each number — Wilson score for the rates (success, completion, progress: they stay in
   [0, 1]), Student-t over seeds for the rest; each says which in ``"ci_method"``
-  (:mod:`jaxcl.intervals`).
+  (:mod:`jaxcl.intervals`); and the censored time to threshold: its Kaplan–Meier median with a
+  Brookmeyer–Crowley CI, the number censored and the restricted mean
+  (:func:`jaxcl.target_outcomes.strategy_outcomes`).
 
+:func:`paired_comparisons` sets ``complexity`` against each other strategy on the same seeds
+(bootstrap CIs of the paired differences of time to threshold, final success and AUC).
 :func:`comparison_markdown` and :func:`comparison_text` lay the aggregates out as a markdown table
-(several strategies) and as the console table of ``jaxcl curriculum`` (one strategy).
+(several strategies, with the paired differences) and as the console table of
+``jaxcl curriculum`` (one strategy).
 
 This module imports training and environments; :mod:`jaxcl.curriculum` itself stays free of both.
 """
@@ -37,10 +44,11 @@ from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
 from typing import Any
 
+from jaxcl.compare_report import budget_warning, comparison_markdown, comparison_text, seed_progress
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
 from jaxcl.intervals import mean_ci, rate_ci
-from jaxcl.tables import fmt_number, format_table
+from jaxcl.target_outcomes import paired_comparisons, seed_outcomes, strategy_outcomes
 from jaxcl.tasks import load_suite
 from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
 from jaxcl.training.lock import FolderLock
@@ -264,7 +272,13 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
         return {"complete": False, "stopped": stopped, "out": str(cfg.out)}
     per_seed = []
     for seed, c, res in zip(cfg.seeds, configs, results, strict=True):
-        row = summarize_run(c.out / "metrics.jsonl", names, c.target_task, cfg.scheduler.threshold)
+        row = summarize_run(
+            c.out / "metrics.jsonl",
+            names,
+            c.target_task,
+            cfg.scheduler.threshold,
+            budget_steps=cfg.budget_steps,
+        )
         row.update(
             seed=seed,
             wall_s=res.get("wall_s"),
@@ -290,7 +304,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
             order, {t.name: t.max_cycles for t in suite.tasks}, cfg.scheduler.timeout, cfg.strategy
         ),
         "per_seed": per_seed,
-        "aggregate": aggregate(per_seed),
+        "aggregate": aggregate(per_seed, budget_steps=cfg.budget_steps),
         "wall_s": time.perf_counter() - t0,
     }
     (cfg.out / "summary.json").write_text(json.dumps(_clean(summary), indent=2) + "\n")
@@ -298,14 +312,28 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
 
 
 def summarize_run(
-    metrics_path: str | Path, pool_names: Sequence[str], target: str, threshold: float = 0.6
+    metrics_path: str | Path,
+    pool_names: Sequence[str],
+    target: str,
+    threshold: float = 0.6,
+    budget_steps: int | None = None,
 ) -> dict:
     """Per-seed figures from a run's ``metrics.jsonl`` (see the module docstring).
 
+    Args:
+        metrics_path: the run's ``metrics.jsonl`` (``.gz`` read in its place).
+        pool_names: the pool's tasks, in pool order.
+        target: the target task, whose ``eval`` records make the success curve.
+        threshold: success rate to exceed (strict ``>``).
+        budget_steps: the run's env-step budget: the censoring time of ``time_to_threshold``
+            and the range of ``target_auc``; None = the last target evaluation.
+
     Returns:
         ``{"final_return", "final_success", "final_displacement", "steps_to_threshold",
-        "episodes_to_threshold", "completion_rate", "best_success" {task: max evaluated success},
-        "sequence_progress", "advances", "episodes", "env_steps"}``.
+        "episodes_to_threshold", "time_to_threshold", "threshold_observed", "target_auc",
+        "completion_rate", "best_success" {task: max evaluated success}, "sequence_progress",
+        "advances", "episodes", "env_steps", "trials"}``; the three target outcomes are
+        :func:`jaxcl.target_outcomes.seed_outcomes` of the target's evaluated success curve.
     """
     records = read_jsonl(metrics_path)
     evals = [r for r in records if r.get("type") == "eval"]
@@ -327,6 +355,12 @@ def summarize_run(
         "final_displacement": final.get("package_displacement"),
         "steps_to_threshold": None if reached is None else int(reached["env_steps"]),
         "episodes_to_threshold": None if reached is None else int(reached["episodes_done"]),
+        **seed_outcomes(
+            [r["env_steps"] for r in target_evals],
+            [r["success_rate"] for r in target_evals],
+            threshold,
+            budget_steps,
+        ),
         "completion_rate": _completion_rate(best, list(pool_names), threshold),
         "best_success": best,
         "sequence_progress": len(tasks_trained) / len(pool_names),
@@ -356,23 +390,7 @@ def timeout_steps_to_target(
     return int(sum(timeout * max_cycles[name] for name in order[:-1]))
 
 
-def seed_progress(row: Mapping, order: Sequence[str], strategy: str) -> str:
-    """How far one seed got, e.g. ``task 2 of 6 (spread-n2-m1-lr0.5), advanced 1 by threshold,
-    0 by timeout`` (``random``: how many pool tasks it trained on)."""
-    adv = row.get("advances") or []
-    by = {r: sum(a["reason"] == r for a in adv) for r in ("threshold", "timeout")}
-    if strategy == "random":
-        trained = round(row["sequence_progress"] * len(order))
-        return f"trained on {trained} of {len(order)} pool tasks (uniform random per episode)"
-    current = adv[-1]["to_task"] if adv else order[0]
-    where = order.index(current) + 1 if current in order else len(adv) + 1
-    return (
-        f"task {where} of {len(order)} ({current}), advanced {by['threshold']} by threshold, "
-        f"{by['timeout']} by timeout"
-    )
-
-
-def aggregate(per_seed: Sequence[Mapping]) -> dict:
+def aggregate(per_seed: Sequence[Mapping], budget_steps: int | None = None) -> dict:
     """The mean and 95 % CI over seeds of each per-seed number; ``reached_threshold`` counts
     seeds that got there.
 
@@ -380,6 +398,10 @@ def aggregate(per_seed: Sequence[Mapping]) -> dict:
     ``trials``; clipped Student-t for rows without them), the rest
     :func:`~jaxcl.intervals.mean_ci` (Student-t); each entry names its ``ci_method``.
     ``final_return.std`` is the stability (std of the final return across seeds).
+    ``steps_to_threshold`` averages only the seeds that got there; the censored time to threshold
+    is in ``time_to_threshold_km`` (Kaplan–Meier median and CI), ``censored`` and
+    ``time_to_threshold_restricted`` (restricted mean up to ``budget_steps``, None without it),
+    with ``target_auc`` (:func:`jaxcl.target_outcomes.strategy_outcomes`).
     """
     keys = (
         "final_return",
@@ -398,6 +420,7 @@ def aggregate(per_seed: Sequence[Mapping]) -> dict:
     }
     out["reached_threshold"] = sum(row.get("steps_to_threshold") is not None for row in per_seed)
     out["seeds"] = len(per_seed)
+    out.update(strategy_outcomes(per_seed, budget_steps))
     return out
 
 
@@ -415,8 +438,11 @@ __all__ = [
     "STRATEGIES",
     "ComparisonConfig",
     "aggregate",
+    "budget_warning",
     "comparison_markdown",
+    "comparison_text",
     "mean_ci",
+    "paired_comparisons",
     "pool_scores",
     "rate_ci",
     "run_comparison",
@@ -454,117 +480,3 @@ def run_strategies(
         if not summaries[-1].get("complete", True):
             break
     return summaries
-
-
-def comparison_markdown(summaries: Sequence[Mapping]) -> str:
-    """A markdown table of several strategies' aggregates (mean [95 % CI] over seeds)."""
-
-    def cell(d, digits=2):
-        if d["mean"] is None:
-            return "—"
-        lo, hi = d["ci95"]
-        ci = "" if lo is None else f" [{lo:.{digits}f}, {hi:.{digits}f}]"
-        return f"{d['mean']:.{digits}f}{ci}"
-
-    first = summaries[0]
-    mw = any(s["aggregate"]["final_displacement"]["mean"] is not None for s in summaries)
-    head = [
-        "strategy",
-        "final target return",
-        "final target success",
-        "completion rate",
-        "seeds reaching threshold",
-        "env steps to threshold",
-        "stability (std)",
-    ]
-    if mw:
-        head.insert(3, "package displacement")
-    lines = [
-        f"Pool `{first['pool']}`, target `{first['target']}`, budget {first['budget_steps']} env "
-        f"steps per seed, seeds {first['seeds']}; threshold {first['threshold']} (window "
-        f"{first['scheduler']['window']}, timeout {first['scheduler']['timeout']} episodes). "
-        f"95 % CIs: {_ci_methods(first)}.",
-        *[f"\n{w}" for s in summaries if (w := budget_warning(s))],
-        "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-    ]
-    for s in summaries:
-        a = s["aggregate"]
-        row = [
-            s["strategy"],
-            cell(a["final_return"]),
-            cell(a["final_success"]),
-            cell(a["completion_rate"]),
-            f"{a['reached_threshold']}/{a['seeds']}",
-            cell(a["steps_to_threshold"], 0),
-            "—" if a["final_return"]["std"] is None else f"{a['final_return']['std']:.2f}",
-        ]
-        if mw:
-            row.insert(3, cell(a["final_displacement"]))
-        lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "How far each seed got:", ""]
-    for s in summaries:
-        rows = zip(s["seeds"], s["per_seed"], strict=True)
-        lines += [f"- {s['strategy']}, seed {i}: {seed_progress(r, s['order'], s['strategy'])}"
-                  for i, r in rows]  # fmt: skip
-    return "\n".join(lines) + "\n"
-
-
-def _ci_methods(summary: Mapping) -> str:
-    agg = summary["aggregate"]
-    rate = agg["final_success"].get("ci_method", "student-t")
-    rest = agg["final_return"].get("ci_method", "student-t")
-    return f"rates (success, completion) {rate}, returns and steps {rest} over seeds"
-
-
-def budget_warning(summary: Mapping) -> str | None:
-    """The sentence saying that the budget cannot reach the target by timeouts alone (it runs
-    out before, or just as, the last timeout hands over to the target), or None."""
-    need = summary.get("timeout_steps_to_target")
-    if need is None or summary["budget_steps"] > need:  # at == the budget ends on arrival
-        return None
-    timeout = summary["scheduler"]["timeout"]
-    return (
-        f"{summary['strategy']}: the budget cannot reach the target at this timeout "
-        f"({summary['budget_steps']} env steps <= {need} = {len(summary['order']) - 1} tasks "
-        f"before the target × timeout {timeout} episodes × episode length): a curriculum that "
-        f"only advances by timeout never trains on the target."
-    )
-
-
-def comparison_text(summary: Mapping) -> str:
-    """The console form of one strategy's :func:`run_comparison` result (what ``jaxcl curriculum``
-    prints): the backend, the order, how far each seed got (:func:`seed_progress`), a budget
-    warning (:func:`budget_warning`) and a table of the aggregates (mean [95 % CI] over seeds,
-    with the CI method)."""
-    agg = summary["aggregate"]
-
-    def ci(d):
-        if d["mean"] is None:
-            return "n/a"
-        lo, hi = d["ci95"]
-        return f"{d['mean']:.3f}" + ("" if lo is None else f" [{lo:.3f}, {hi:.3f}]")
-
-    rows = [
-        ["final target return", ci(agg["final_return"])],
-        ["final target success", ci(agg["final_success"])],
-        ["completion rate", ci(agg["completion_rate"])],
-        ["seeds reaching threshold", f"{agg['reached_threshold']}/{agg['seeds']}"],
-        ["stability (std of final return)", fmt_number(agg["final_return"]["std"])],
-    ]
-    if agg["final_displacement"]["mean"] is not None:
-        rows.insert(2, ["final package displacement", ci(agg["final_displacement"])])
-    order, strategy = summary["order"], summary["strategy"]
-    lines = [
-        f"backend {summary['backend']}",
-        f"{summary['pool']} / {strategy}: order {' -> '.join(order)}",
-        *[
-            f"seed {seed}: {seed_progress(row, order, strategy)}"
-            for seed, row in zip(summary["seeds"], summary["per_seed"], strict=True)
-        ],
-        *([w] if (w := budget_warning(summary)) else []),
-        format_table(["measure", "mean [95% CI] over seeds"], rows),
-        f"95% CI: {_ci_methods(summary)}.",
-    ]
-    return "\n".join(lines)

@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from jaxcl.compare import (
@@ -12,6 +13,7 @@ from jaxcl.compare import (
     comparison_markdown,
     comparison_text,
     mean_ci,
+    paired_comparisons,
     run_comparison,
     seed_progress,
     summarize_run,
@@ -113,6 +115,18 @@ def test_summarize_run_reads_thresholds_completion_and_final(tmp_path):
     assert row["advances"] == [
         {"reason": "threshold", "from_task": "a", "to_task": "b", "episode": 0}
     ]
+    # The censored form of the same time: observed at 20.
+    assert row["time_to_threshold"] == 20 and row["threshold_observed"] is True
+    # AUC without a budget: up to the last evaluation (30), held at 0.6 before the first (10):
+    # (10 * 0.6 + 10 * (0.6 + 0.7) / 2 + 10 * (0.7 + 0.5) / 2) / 30 = 18.5 / 30.
+    assert row["target_auc"] == pytest.approx(18.5 / 30)
+    # With a budget of 40: the last value held to 40, (18.5 + 10 * 0.5) / 40.
+    row = summarize_run(tmp_path / "m.jsonl", pool, "t", budget_steps=40)
+    assert row["target_auc"] == pytest.approx(23.5 / 40) and row["time_to_threshold"] == 20
+    # A higher threshold is never exceeded: censored at the budget, steps_to_threshold null.
+    row = summarize_run(tmp_path / "m.jsonl", pool, "t", threshold=0.7, budget_steps=40)
+    assert row["steps_to_threshold"] is None
+    assert row["time_to_threshold"] == 40 and row["threshold_observed"] is False
 
 
 def test_summarize_run_needs_a_target_evaluation(tmp_path):
@@ -139,6 +153,85 @@ def test_aggregate_counts_seeds_reaching_threshold():
     assert agg["reached_threshold"] == 1 and agg["seeds"] == 2
     assert agg["final_return"]["std"] == pytest.approx(math.sqrt(2))  # stability
     assert agg["steps_to_threshold"]["n"] == 1
+
+
+def _outcome_rows(times, observed, aucs, success):
+    return [
+        {"final_return": -1.0, "final_success": f, "time_to_threshold": t,
+         "threshold_observed": o, "target_auc": a, "steps_to_threshold": t if o else None}
+        for t, o, a, f in zip(times, observed, aucs, success, strict=True)
+    ]  # fmt: skip
+
+
+def test_aggregate_reports_the_censored_time_to_threshold():
+    # 4 seeds, budget 1000: crossings at 200 and 600, two censored at 1000. KM: S(200) = 3/4,
+    # S(600) = 3/4 * 2/3 = 1/2 <= 0.5, so the median is 600; restricted mean (200 + 600 + 2 *
+    # 1000) / 4 = 700; the mean over reached seeds only would say 400.
+    rows = _outcome_rows([200, 600, 1000, 1000], [True, True, False, False],
+                         [0.5, 0.3, 0.1, 0.0], [0.9, 0.7, 0.2, 0.1])  # fmt: skip
+    agg = aggregate(rows, budget_steps=1000)
+    km = agg["time_to_threshold_km"]
+    assert km["median"] == 600 and km["median_reached"] and km["n_censored"] == 2
+    assert km["times"] == [200, 600] and km["survival"] == pytest.approx([0.75, 0.5])
+    assert agg["censored"] == 2 and agg["reached_threshold"] == 2
+    assert agg["time_to_threshold_restricted"]["mean"] == 700
+    assert agg["time_to_threshold_restricted"]["restricted_to"] == 1000
+    assert agg["steps_to_threshold"]["mean"] == 400  # kept as it was
+    assert agg["target_auc"]["mean"] == pytest.approx(0.225)
+    assert 0.0 <= agg["target_auc"]["ci95"][0] <= agg["target_auc"]["ci95"][1] <= 1.0
+    # 3 of 4 censored: the median is not reached and the table says so.
+    rows = _outcome_rows([200, 1000, 1000, 1000], [True, False, False, False],
+                         [0.5, 0.1, 0.1, 0.0], [0.9, 0.2, 0.2, 0.1])  # fmt: skip
+    km = aggregate(rows, budget_steps=1000)["time_to_threshold_km"]
+    assert km["median"] is None and not km["median_reached"]
+    text = comparison_text(_strategy("complexity", [0, 1, 2, 3], rows))
+    assert "not reached (> 1000)" in text and "3/4" in text
+    # Rows without the new fields (old summaries): no KM, no restricted mean.
+    old = aggregate([{"final_return": -1.0, "steps_to_threshold": None}])
+    assert old["time_to_threshold_km"] is None and old["censored"] is None
+
+
+def _strategy(strategy, seeds, rows, budget=1000):
+    return {**_summary(strategy, budget=budget), "seeds": seeds, "per_seed": rows,
+            "aggregate": aggregate(rows, budget_steps=budget)}  # fmt: skip
+
+
+def test_paired_comparisons_pair_by_seed():
+    # complexity crosses 300 steps sooner than target on every seed, success +0.2, AUC +0.1.
+    # target lists its seeds in another order, and has a seed (9) complexity did not run.
+    n = 8
+    times = [200 + 50 * i for i in range(n)]
+    comp = _outcome_rows(times, [True] * n, [0.5] * n, [0.8] * n)
+    other_times = [t + 300 for t in times]
+    other = _outcome_rows(other_times, [t < 1000 for t in other_times], [0.4] * n, [0.6] * n)
+    for r in other:  # censored at the budget
+        r["time_to_threshold"] = min(r["time_to_threshold"], 1000)
+    seeds = list(range(n))
+    rev = list(reversed(seeds)) + [9]
+    extra = _outcome_rows([100], [True], [0.9], [1.0])
+    out = paired_comparisons([
+        _strategy("complexity", seeds, comp),
+        _strategy("target", rev, list(reversed(other)) + extra),
+    ], n_boot=2000)  # fmt: skip
+    (c,) = out
+    assert c["reference"] == "complexity" and c["strategy"] == "target"
+    assert c["seeds"] == seeds and c["n_pairs"] == n  # seed 9 has no pair
+    # Restricted times of target: 500..850, then 900, 950, 1000 (seed 7: 1050 censored at 1000).
+    expected = np.mean(np.array(times) - np.minimum(np.array(other_times), 1000))
+    t = c["time_to_threshold"]
+    assert t["difference"] == pytest.approx(expected) and t["restricted_to"] == 1000
+    assert t["ci95"][0] <= t["difference"] <= t["ci95"][1] < 0
+    assert c["final_success"]["difference"] == pytest.approx(0.2)
+    assert c["target_auc"]["difference"] == pytest.approx(0.1)
+    md = comparison_markdown([_strategy("complexity", seeds, comp),
+                              _strategy("target", seeds, other)])  # fmt: skip
+    assert "Paired differences complexity − each strategy" in md
+    assert "| target | 8 | -" in md and "10000 resamples of seed pairs" in md
+    assert "median env steps to threshold (Kaplan–Meier)" in md
+    with pytest.raises(ValueError, match="budget_steps"):
+        paired_comparisons([_strategy("complexity", seeds, comp),
+                            _strategy("target", seeds, other, budget=2000)])  # fmt: skip
+    assert paired_comparisons([_strategy("target", seeds, other)]) == []  # no reference
 
 
 def test_bad_comparison_config():
@@ -188,6 +281,13 @@ def test_tiny_comparison_end_to_end(tmp_path, backend):
     text = comparison_text(saved)
     assert "seed 0: task 3 of 3 (p-n2-m2)" in text and "cannot reach" not in text
     assert saved["aggregate"]["final_success"]["ci_method"] == "wilson"
+    # The censored time to threshold: budget 120 when never crossed.
+    assert seed0["time_to_threshold"] == (seed0["steps_to_threshold"] or 120)
+    assert seed0["threshold_observed"] == (seed0["steps_to_threshold"] is not None)
+    assert 0.0 <= seed0["target_auc"] <= 1.0
+    km = saved["aggregate"]["time_to_threshold_km"]
+    assert km["n"] == len(seeds) and saved["aggregate"]["censored"] == km["n_censored"]
+    assert "median env steps to threshold (Kaplan–Meier)" in text
     scores = json.loads((out / "pool_scores.json").read_text())["tasks"]
     assert {r["backend"] for r in scores} == {backend}
     if backend == "jax":
