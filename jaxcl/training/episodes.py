@@ -96,14 +96,20 @@ def run_episode(env, policy: HostPolicy, seed: int) -> EpisodeResult:
 
 
 def summarize_episodes(results: Sequence[EpisodeResult]) -> dict[str, Any]:
-    """Mean per-agent return (and its std over episodes), success rate, displacement, length."""
+    """Mean per-agent return (and its std over episodes), success rate, displacement, length.
+
+    MultiWalker also gets ``package_displacements``, one per episode (success needs a share of
+    the course per episode, which the mean cannot tell); spread records do not have the key.
+    """
     per_ep = np.array([r.returns.mean() for r in results])
     disp = np.array([r.displacement for r in results])
+    no_disp = bool(np.all(np.isnan(disp)))
     return {
         "episodes": len(results),
         "return_mean": float(per_ep.mean()),
         "return_std": float(per_ep.std()),
         "success_rate": float(np.mean([r.success for r in results])),
-        "package_displacement": None if np.all(np.isnan(disp)) else float(np.nanmean(disp)),
+        "package_displacement": None if no_disp else float(np.nanmean(disp)),
         "length_mean": float(np.mean([r.length for r in results])),
+        **({} if no_disp else {"package_displacements": [float(d) for d in disp]}),
     }

@@ -25,7 +25,8 @@ Both loops (:mod:`jaxcl.training.host`, :mod:`jaxcl.training.jitted`) write the 
   ``critic_grad_norm``, ``actor_grad_norm``.
 * ``eval``: ``episodes_done`` (= the eval index), ``task``, ``target`` (bool), ``episodes``,
   ``return_mean``, ``return_std`` (over episodes of the per-agent mean), ``success_rate``,
-  ``package_displacement`` (mean; ``null`` for spread), ``length_mean``.
+  ``package_displacement`` (mean; ``null`` for spread), ``length_mean``; MultiWalker evaluations
+  (host loop) also have ``package_displacements``, one per episode.
 * ``advance``: the scheduler's :class:`~jaxcl.curriculum.Event` fields (``reason``,
   ``from_task``, ``to_task``, ``episode``, ``task_episodes``, ``success_rate``).
 * ``resume``: ``step`` (checkpoint restored), ``skipped`` (unreadable newer steps).

@@ -32,6 +32,7 @@ def test_metrics_jsonl_and_config(tmp_path):
     evals = [r for r in recs if r["type"] == "eval"]
     assert [r["episodes_done"] for r in evals] == [3, 6]
     assert all(r["episodes"] == 2 and r["target"] and 0 <= r["success_rate"] <= 1 for r in evals)
+    assert not any("package_displacements" in r for r in evals)  # MultiWalker only
     assert s["episodes"] == 6 and s["env_steps"] == 60 and s["updates"] == 45
     assert s["update_step"] == 45 and s["checkpoint_step"] == 6
     assert s["final_eval"]["episodes_done"] == 6
@@ -98,7 +99,9 @@ def test_multiwalker_smoke(tmp_path):
     eps = [r for r in recs if r["type"] == "episode"]
     assert len(eps) == 3 and all(r["package_displacement"] is not None for r in eps)
     assert all(r["length"] <= 10 for r in eps)
-    assert s["final_eval"]["package_displacement"] is not None
+    ev = s["final_eval"]
+    assert len(ev["package_displacements"]) == ev["episodes"]
+    assert ev["package_displacement"] == pytest.approx(np.mean(ev["package_displacements"]))
 
 
 def test_wandb_missing_falls_back_to_jsonl(tmp_path, monkeypatch):
