@@ -67,16 +67,22 @@ ENV_ID = "sisl/multiwalker-v10"
 SUCCESS_SHARE = 0.25
 
 
+def package_start_x(n_walkers: int) -> float:
+    """The package's x at reset, Box2D world units: above the middle of the walker row.
+
+    ``TERRAIN_STEP · (TERRAIN_STARTPAD / 2 + WALKER_SEPERATION · (N − 1) / 2)`` (the env's
+    ``mean(start_x)``): 7.0 for 2 walkers, 9.33 for 3 (a terrain step is 14/30 units).
+    """
+    return TERRAIN_STEP * (TERRAIN_STARTPAD / 2 + WALKER_SEPERATION * (n_walkers - 1) / 2)
+
+
 def course_length(task: MultiWalkerTask) -> float:
     """Distance from the package's start to the env's arrival line, in Box2D world units.
 
-    The package starts above the middle of the walker row, ``x₀ = TERRAIN_STEP · (TERRAIN_STARTPAD
-    / 2 + WALKER_SEPERATION · (N − 1) / 2)``; the env ends the episode as arrival once
-    ``package.x > (terrain_length − TERRAIN_GRASS) · TERRAIN_STEP``. Default task: 88.67 − 9.33 =
-    79.33 (a terrain step is 14/30 units).
+    From :func:`package_start_x` to ``(terrain_length − TERRAIN_GRASS) · TERRAIN_STEP``, past
+    which the env ends the episode as arrival. Default task: 88.67 − 9.33 = 79.33.
     """
-    start = TERRAIN_STEP * (TERRAIN_STARTPAD / 2 + WALKER_SEPERATION * (task.n_walkers - 1) / 2)
-    return (task.terrain_length - TERRAIN_GRASS) * TERRAIN_STEP - start
+    return (task.terrain_length - TERRAIN_GRASS) * TERRAIN_STEP - package_start_x(task.n_walkers)
 
 
 def success_displacement(task: MultiWalkerTask) -> float:

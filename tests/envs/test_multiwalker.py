@@ -7,7 +7,12 @@ from pettingzoo.sisl.multiwalker.multiwalker_base import TERRAIN_GRASS, TERRAIN_
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from jaxcl.envs import MultiWalkerTaskEnv, make_env
-from jaxcl.envs.multiwalker import SUCCESS_SHARE, course_length, success_displacement
+from jaxcl.envs.multiwalker import (
+    SUCCESS_SHARE,
+    course_length,
+    package_start_x,
+    success_displacement,
+)
 from jaxcl.tasks import MultiWalkerTask
 
 ZERO = np.zeros(4, np.float32)
@@ -186,6 +191,7 @@ def test_course_runs_from_the_package_start_to_the_arrival_line(n, terrain):
     # The env ends an episode as arrival once package.x > (terrain_length - TERRAIN_GRASS) * step.
     end = (terrain - TERRAIN_GRASS) * TERRAIN_STEP
     start = env.unwrapped.env.package.position.x
+    assert package_start_x(n) == pytest.approx(start, abs=1e-5)
     assert course_length(task) == pytest.approx(end - start, abs=1e-5)
     assert success_displacement(task) == pytest.approx(SUCCESS_SHARE * (end - start), abs=1e-5)
 
