@@ -1,15 +1,17 @@
 """Shared driver of table2_multiwalker.py and table3_spread.py (argument parsing and outputs).
 
 Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
-writes <out>/table.md, <out>/learning_curves.png, <out>/progression_heatmap.png and
-<out>/metadata.json.
+writes <out>/table.md (per strategy, then the paired differences complexity − each strategy over
+the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
+<out>/learning_curves.png, <out>/progression_heatmap.png and <out>/metadata.json.
 """
 
 import argparse
+import json
 import time
 from pathlib import Path
 
-from jaxcl.compare import comparison_markdown, run_strategies
+from jaxcl.compare import comparison_markdown, paired_comparisons, run_strategies
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap
 from jaxcl.metadata import write_metadata
@@ -59,7 +61,10 @@ def main(name, pool, strategies, defaults, doc):
     summaries = run_strategies(
         pool, chosen, args.out, scheduler=sched, jobs=args.jobs, backend=args.backend, **settings
     )
-    (args.out / "table.md").write_text(comparison_markdown(summaries))
+    paired = paired_comparisons(summaries)
+    (args.out / "paired.json").write_text(json.dumps(paired, indent=2) + "\n")
+    table = comparison_markdown(summaries, paired=paired)
+    (args.out / "table.md").write_text(table)
     dirs = {s: args.out / s for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")
     progression_heatmap(dirs, args.out / "progression_heatmap.png")
@@ -76,4 +81,4 @@ def main(name, pool, strategies, defaults, doc):
         wall_s=time.perf_counter() - t0,
         wall_s_per_strategy={s["strategy"]: s["wall_s"] for s in summaries},
     )
-    print(comparison_markdown(summaries))
+    print(table)
