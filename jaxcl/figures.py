@@ -7,6 +7,13 @@
   (mean over seeds), one panel per strategy, rows in pool order in every panel.
 * :func:`validation_scatter` — complexity vs random-policy difficulty per family, ρ in the title
   (from ``validation.json``); coinciding tasks share one numbered marker, listed below.
+* :func:`learned_scatter` — learned difficulty (1 − gap closed) against C, the agent count and
+  the random-policy difficulty, one panel each, ρ with its CI in the titles (a learned-difficulty
+  ``validation.json``).
+* :func:`time_to_threshold_curves` — per strategy, the Kaplan–Meier share of seeds whose target
+  success has not yet exceeded the threshold, vs env steps (``summary.json``).
+* :func:`gap_curves` — learner curves as gap closed vs env steps (mean and range over seeds),
+  with the greedy and braking ceilings as lines (learner-ablation result JSONs).
 """
 
 from __future__ import annotations
@@ -272,4 +279,132 @@ def validation_scatter(validation_jsons: Sequence[str | Path], path: str | Path)
             family="monospace",
             va="top",
         )
+    return _save(fig, path)
+
+
+def learned_scatter(validation_json: str | Path, path: str | Path) -> Path:
+    """Learned difficulty against C, agent count and random-policy difficulty (three panels).
+
+    Args:
+        validation_json: a ``validation.json`` of ``jaxcl validate --difficulty learned``.
+        path: the PNG to write.
+
+    Raises:
+        ValueError: the file's difficulty is not ``"learned"``.
+    """
+    res = json.loads(Path(validation_json).read_text())
+    if res.get("difficulty") != "learned":
+        raise ValueError(f"{validation_json}: not a learned-difficulty validation (--difficulty)")
+    tasks = res["tasks"]
+    rows = {r["metric"]: r for r in res["rows"]}
+    y = np.array([t["difficulty"] for t in tasks], float)
+    err = np.array([(t.get("learned") or {}).get("gap_closed_se") or 0.0 for t in tasks], float)
+    panels = [
+        ("combined", "combined complexity C", [t["combined"] for t in tasks]),
+        ("parameter", "agent count N", [t["n_agents"] for t in tasks]),
+        ("random_difficulty", "random-policy difficulty (− random return)",
+         [-t["random_return"] for t in tasks]),
+    ]  # fmt: skip
+    fig = _figure(ncols=3, width=4.4, height=3.8)
+    protocol = res.get("learned", {})
+    for k, (metric, label, xs) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, k + 1)
+        x = np.asarray(xs, float)
+        ax.errorbar(x, y, yerr=err, fmt="o", ms=5, capsize=2, color="tab:blue")
+        for t, xi, yi in zip(tasks, x, y, strict=True):
+            short = t["name"].removeprefix("spread-")
+            ax.annotate(short, (xi, yi), xytext=(3, 3), textcoords="offset points", fontsize=6)
+        r = rows.get(metric, {})
+        rho, ci = r.get("rho"), r.get("ci95") or [None, None]
+        rho_s = "n/a" if rho is None else f"{rho:.2f}"
+        ci_s = "" if ci[0] is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]"
+        ax.set_title(f"ρ = {rho_s}{ci_s}", fontsize=9)
+        ax.set_xlabel(label, fontsize=8)
+        if k == 0:
+            ax.set_ylabel("learned difficulty (1 − gap closed)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"{res['suite']}: learned difficulty after {protocol.get('budget_steps')} env steps, "
+        f"seeds {protocol.get('seeds')} ({protocol.get('preset')} preset); bars: SE over seeds",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def time_to_threshold_curves(
+    summaries: Mapping[str, str | Path | Mapping], path: str | Path
+) -> Path:
+    """Kaplan–Meier curves of the time to threshold, one step line per strategy.
+
+    Args:
+        summaries: ``{strategy: summary.json path or its loaded dict}``; each needs the
+            aggregate's ``time_to_threshold_km`` (``times``, ``survival``) — older summaries
+            without it are skipped with their name in the legend marked "no KM".
+        path: the PNG to write.
+    """
+    fig = _figure(width=6.4, height=4.2)
+    ax = fig.add_subplot()
+    budget = None
+    for name, src in summaries.items():
+        s = src if isinstance(src, Mapping) else json.loads(Path(src).read_text())
+        budget = s.get("budget_steps", budget)
+        km = (s.get("aggregate") or {}).get("time_to_threshold_km")
+        if not km or km.get("times") is None:
+            ax.plot([], [], label=f"{name} (no KM)")
+            continue
+        t = np.concatenate([[0.0], np.asarray(km["times"], float)])
+        surv = np.concatenate([[1.0], np.asarray(km["survival"], float)])
+        end = float(budget or (t[-1] if len(t) else 1.0))
+        t, surv = np.append(t, end), np.append(surv, surv[-1])
+        cens = km.get("n_censored")
+        ax.step(t, surv, where="post", label=f"{name} ({cens}/{km.get('n')} censored)")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("share of seeds not yet above the threshold")
+    ax.set_title("time to target success > threshold (Kaplan–Meier)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
+    """Gap closed of the in-training evaluations vs env steps, per learner-ablation result.
+
+    Args:
+        results: ``{label: result JSON}`` of ``benchmarks/learner_ablation.py`` (``curves``
+            ``{seed: [{env_steps, return_mean}]}`` and ``references``); every result should
+            be on the same task. Mean over seeds on the evaluation steps all seeds share, the
+            seeds' range shaded; greedy and braking drawn as their gap closed.
+        path: the PNG to write.
+    """
+    fig = _figure(width=6.8, height=4.2)
+    ax = fig.add_subplot()
+    refs = None
+    for label, src in results.items():
+        res = json.loads(Path(src).read_text())
+        refs = res["references"]
+        lo_r, hi_r = refs["random"]["return_mean"], refs["assignment"]["return_mean"]
+        curves = [
+            {p["env_steps"]: (p["return_mean"] - lo_r) / (hi_r - lo_r) for p in c}
+            for c in res["curves"].values()
+        ]
+        steps = sorted(set.intersection(*(set(c) for c in curves)))
+        g = np.array([[c[x] for x in steps] for c in curves])
+        (line,) = ax.plot(steps, g.mean(0), label=f"{label} ({len(curves)} seeds)")
+        if len(curves) > 1:
+            ax.fill_between(steps, g.min(0), g.max(0), alpha=0.2, color=line.get_color())
+    if refs is not None:
+        lo_r, hi_r = refs["random"]["return_mean"], refs["assignment"]["return_mean"]
+        for name, style in (("greedy", ":"), ("braking", "--")):
+            v = (refs[name]["return_mean"] - lo_r) / (hi_r - lo_r)
+            ax.axhline(v, ls=style, color="grey", lw=1)
+            ax.annotate(name, (0, v), xytext=(2, 2), textcoords="offset points", fontsize=7)
+    ax.axhline(1.0, color="black", lw=0.8)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("gap closed (0 = random, 1 = assignment)")
+    ax.set_title("in-training evaluations (20 episodes each)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(fig, path)

@@ -45,3 +45,37 @@ def test_eval_columns_one_per_round_and_a_shared_end(tmp_path):
     # Midpoints 160, 230 inside; the ends mirror them: 110 - (160 - 110), 250 + (250 - 230).
     np.testing.assert_allclose(edges, [60, 160, 230, 270])
     assert np.all(np.diff(edges) > 0)
+
+
+def test_the_new_figures_draw_from_their_result_files(tmp_path):
+    import pytest
+
+    # Learner curves: two seeds, references on the same spawns; a figure file is written.
+    refs = {k: {"return_mean": v} for k, v in
+            {"random": -25.0, "greedy": -14.0, "braking": -8.5, "assignment": -6.0}.items()}  # fmt: skip
+    curves = {"0": [{"env_steps": s, "return_mean": -25 + s / 10} for s in (50, 100, 150)],
+              "1": [{"env_steps": s, "return_mean": -24 + s / 10} for s in (50, 100)]}  # fmt: skip
+    res = tmp_path / "abl.json"
+    res.write_text(json.dumps({"curves": curves, "references": refs}))
+    assert figures.gap_curves({"strong": res}, tmp_path / "gap.png").stat().st_size > 0
+
+    # Kaplan-Meier curves: one summary with the KM block, one older one without it.
+    km = {"times": [100.0, 300.0], "survival": [0.5, 0.0], "n": 2, "n_censored": 0}
+    new = {"budget_steps": 400, "aggregate": {"time_to_threshold_km": km}}
+    old = {"budget_steps": 400, "aggregate": {}}
+    out = figures.time_to_threshold_curves({"complexity": new, "target": old}, tmp_path / "km.png")
+    assert out.stat().st_size > 0
+
+    # The learned scatter refuses a random-policy validation file.
+    tasks = [{"name": f"spread-t{i}", "combined": i, "n_agents": 1 + i, "random_return": -i,
+              "difficulty": 0.1 * i, "learned": {"gap_closed_se": 0.01}} for i in range(4)]  # fmt: skip
+    rows = [{"metric": m, "rho": 1.0, "ci95": [0.5, 1.0]}
+            for m in ("combined", "parameter", "random_difficulty")]  # fmt: skip
+    val = {"suite": "s", "difficulty": "learned", "tasks": tasks, "rows": rows,
+           "learned": {"budget_steps": 100, "seeds": [0], "preset": "strong"}}  # fmt: skip
+    path = tmp_path / "validation.json"
+    path.write_text(json.dumps(val))
+    assert figures.learned_scatter(path, tmp_path / "learned.png").stat().st_size > 0
+    path.write_text(json.dumps({**val, "difficulty": "return"}))
+    with pytest.raises(ValueError, match="not a learned-difficulty validation"):
+        figures.learned_scatter(path, tmp_path / "x.png")
