@@ -23,9 +23,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcl.envs.jax_rollout import episode_seeds
-from jaxcl.envs.jax_spread import JaxSpread
-from jaxcl.envs.reference import EpisodeStats, evaluate_policy, summarize_episodes
+from jaxcl.envs.jax_rollout import RolloutPolicy, episode_seeds
+from jaxcl.envs.jax_spread import JaxSpread, SpreadParams, SpreadState
+from jaxcl.envs.reference import (
+    REFERENCE_POLICIES,
+    EpisodeStats,
+    evaluate_policy,
+    reference_rollout_policy,
+    summarize_episodes,
+)
 from jaxcl.maddpg import MADDPGConfig, make_networks
 from jaxcl.tasks import SpreadTask
 from jaxcl.training.checkpoint import CheckpointStore, DamagedStep
@@ -46,16 +52,36 @@ def gap_closed(value: float, random: float, assignment: float) -> float:
     return float((value - random) / (assignment - random))
 
 
+@dataclasses.dataclass(frozen=True)
+class ActorPolicy:
+    """The deterministic policy ``μ_i(o_i)`` of one seed's MADDPG actors on a
+    :class:`~jaxcl.envs.jax_spread.JaxSpread` program (hashable: a static function).
+
+    ``ActorPolicy(config, env)(actor_params, key, state, params) -> actions [N, 5]``; bind the
+    parameters with ``jax.tree_util.Partial(ActorPolicy(config, env), actor_params)`` to get a
+    :data:`~jaxcl.envs.jax_rollout.Policy` whose parameters are traced.
+
+    Attributes:
+        config: the run's MADDPG config (``n_max`` agent slots).
+        env: the program whose slot observations (``env.obs``) the actors read; its ``n_max`` and
+            ``l_max`` must be the run's.
+    """
+
+    config: MADDPGConfig
+    env: JaxSpread
+
+    def __call__(
+        self, actor_params: Any, key: jax.Array, state: SpreadState, params: SpreadParams
+    ) -> jax.Array:
+        del key  # deterministic
+        obs = self.env.obs(state)  # [N, O]
+        act = make_networks(self.config).actor_apply(actor_params, obs[None])[0]  # [N, A]
+        return jnp.where(params.agent_mask[:, None], act, 0.0)
+
+
 @functools.partial(jax.jit, static_argnames=("config", "env", "n_steps"))
 def _actor_episodes(config, env, params, actor_params, keys, n_steps) -> EpisodeStats:
-    nets = make_networks(config)
-
-    def policy(key, state, task_params):
-        del key  # deterministic: μ_i(o_i)
-        obs = env.obs(state)  # [N, O]
-        act = nets.actor_apply(actor_params, obs[None])[0]  # [N, A]
-        return jnp.where(task_params.agent_mask[:, None], act, 0.0)
-
+    policy = jax.tree_util.Partial(ActorPolicy(config, env), actor_params)
     return evaluate_policy(env, params, policy, keys, n_steps)
 
 
@@ -192,6 +218,42 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     # The settings the run trained with (config.json records them), whatever a preset means now.
     mcfg = MADDPGConfig(**saved["maddpg_resolved"]) if "maddpg_resolved" in saved else run.maddpg
     return RunPolicy(config, mcfg, run.l_max, actors, int(step), bool(verified))
+
+
+def resolve_policy(spec: str | Path, step: int | None = None) -> RolloutPolicy:
+    """The rollout policy of ``jaxcl score|validate --policy``: a reference policy by name, or a
+    trained run's deterministic actors (its newest checkpoint, or ``step``).
+
+    A run's policy runs in its own program (``JaxSpread(n_max, l_max)`` of the run: the actors
+    read observations of exactly those slots) and is named ``"run:<folder>"``, the folder as
+    given, or relative to the working directory when given as an absolute path below it.
+
+    Args:
+        spec: ``"random"``, ``"greedy"``, ``"braking"``, ``"assignment"``
+            (:data:`~jaxcl.envs.reference.REFERENCE_POLICIES`) or a run folder (a ``jaxcl train``
+            folder or a comparison's seed folder, as :func:`load_policy`).
+        step: with a run folder, the checkpoint step (default: the newest).
+
+    Raises:
+        ValueError: ``spec`` is neither a reference policy nor a folder, ``step`` with a
+            reference policy, or anything :func:`load_policy` refuses.
+    """
+    if isinstance(spec, str) and spec in REFERENCE_POLICIES:
+        if step is not None:
+            raise ValueError(f"--step: goes with --policy RUN_DIR, not with {spec!r}")
+        return reference_rollout_policy(spec)
+    path = Path(spec)
+    if not path.is_dir():
+        raise ValueError(
+            f"--policy: expected one of {sorted(REFERENCE_POLICIES)} or a training run folder, "
+            f"got {str(spec)!r} (no such folder)"
+        )
+    loaded = load_policy(path, step)
+    env = JaxSpread(n_max=loaded.maddpg.n_max, l_max=loaded.l_max)
+    if path.is_absolute() and path.is_relative_to(Path.cwd()):
+        path = path.relative_to(Path.cwd())
+    policy = jax.tree_util.Partial(ActorPolicy(loaded.maddpg, env), loaded.actor_params)
+    return RolloutPolicy(f"run:{path}", policy, env)
 
 
 def evaluate(

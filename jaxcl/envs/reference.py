@@ -14,8 +14,8 @@ mpe2 world units, velocities in units/s, forces in units/s² (mass 1).
 unbatched :class:`~jaxcl.envs.jax_spread.SpreadState` and :class:`SpreadParams`) with actions in
 ``[0, 1]`` and exactly 0.0 in absent agent slots; :data:`REFERENCE_POLICIES` names them:
 
-* ``random`` — uniform ``[0, 1]^5``, the distribution (and, under :func:`evaluate_episode`'s keys,
-  the very draws) of :func:`jaxcl.envs.jax_rollout.rollout_episode`;
+* ``random`` — uniform ``[0, 1]^5``, the draws of :func:`jaxcl.envs.jax_rollout.uniform_policy`
+  (the rollouts' policy, under the same keys) with absent slots at 0.0;
 * ``greedy`` — agent ``i`` → the ``(i mod m)``-th present landmark, proportional push
   ``a = clip(±3·offset, 0, 1)`` per axis and never braking (``benchmarks/maddpg_learning.py``);
 * ``braking`` — the same targets, steered by :func:`braking_actions`, which inverts the one-step
@@ -37,13 +37,15 @@ unbatched :class:`~jaxcl.envs.jax_spread.SpreadState` and :class:`SpreadParams`)
 it is ``u = (v_des − 0.75·v) / dt``, scaled down (direction kept) until no axis exceeds 5.
 
 **Evaluation**: :func:`evaluate_policy` runs ``E`` episodes of each of ``K`` tasks (``vmap`` over
-tasks × episodes, ``lax.scan`` over time) with the key scheme of :mod:`jaxcl.envs.jax_rollout`:
+tasks × episodes, the episode loop of :func:`jaxcl.envs.jax_rollout.policy_episode`) with the key
+scheme of :mod:`jaxcl.envs.jax_rollout`:
 episode ``e`` of every task uses ``jax.random.key(s_e)`` (``s_e`` from
 :func:`~jaxcl.envs.jax_rollout.episode_seeds`), split into a reset key and an action key, and the
 policy's key at step ``t`` is ``fold_in(action_key, t)``. Host entry points:
 :func:`reference_episodes` (per-episode :class:`EpisodeStats`), :func:`summarize_episodes` and
-:func:`evaluate_reference` (one summary dict per task). Measured ceilings (2000 episodes):
-``benchmarks/reference_policies.py`` →
+:func:`evaluate_reference` (one summary dict per task); :func:`reference_rollout_policy` hands a
+policy to the rollouts that the metric scores (``jaxcl score|validate --policy``). Measured
+ceilings (2000 episodes): ``benchmarks/reference_policies.py`` →
 ``experiments/results/reference_policies/reference_policies.json``.
 
 Example:
@@ -59,17 +61,22 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from jaxcl.envs.jax_rollout import episode_seeds
+from jaxcl.envs.jax_rollout import (
+    RANDOM,
+    Policy,
+    RolloutPolicy,
+    episode_seeds,
+    policy_episode,
+    uniform_policy,
+)
 from jaxcl.envs.jax_spread import (
-    ACT_DIM,
     ACT_HIGH,
     ACT_LOW,
     AGENT_SIZE,
@@ -81,9 +88,6 @@ from jaxcl.envs.jax_spread import (
     SpreadState,
 )
 from jaxcl.tasks import SpreadTask
-
-#: ``policy(key, state, params) -> actions [N, 5]`` (one episode, unbatched).
-Policy = Callable[[jax.Array, SpreadState, SpreadParams], jax.Array]
 
 #: Proportional gain of ``greedy`` (per axis, action units per world unit).
 GREEDY_GAIN = 3.0
@@ -231,9 +235,7 @@ def optimal_assignment(
 
 def random_policy(key: jax.Array, state: SpreadState, params: SpreadParams) -> jax.Array:
     """Uniform ``[0, 1]^5`` for every present slot (the draws of ``jax_rollout``)."""
-    a = jax.random.uniform(
-        key, (params.agent_mask.shape[0], ACT_DIM), jnp.float32, ACT_LOW, ACT_HIGH
-    )  # [N, A]
+    a = uniform_policy(key, state, params)  # [N, A]
     return jnp.where(params.agent_mask[:, None], a, 0.0)
 
 
@@ -270,6 +272,23 @@ REFERENCE_POLICIES: dict[str, Policy] = {
 }
 
 
+def reference_rollout_policy(name: str) -> RolloutPolicy:
+    """A reference policy for the scored rollouts (:mod:`jaxcl.envs.jax_rollout`), by name.
+
+    ``"random"`` is :data:`jaxcl.envs.jax_rollout.RANDOM`, the rollouts' own uniform draws (the
+    paper's protocol, unchanged to the bit); the others run in the smallest program that fits
+    the tasks.
+
+    Raises:
+        ValueError: ``name`` is not in :data:`REFERENCE_POLICIES`.
+    """
+    if not isinstance(name, str) or name not in REFERENCE_POLICIES:
+        raise ValueError(f"policy: expected one of {sorted(REFERENCE_POLICIES)}, got {name!r}")
+    if name == "random":
+        return RANDOM
+    return RolloutPolicy(name, jax.tree_util.Partial(REFERENCE_POLICIES[name]))
+
+
 # --------------------------------------------------------------------------------- evaluation
 
 
@@ -303,12 +322,12 @@ def _landmark_distance(state: SpreadState) -> jax.Array:
     return jnp.sum(jnp.where(lmask, nearest, 0.0)) / jnp.maximum(jnp.sum(lmask), 1)
 
 
-def _collision_pairs(state: SpreadState) -> jax.Array:
-    """``[]`` float32 present agent pairs ``i < j`` closer than :data:`COLLISION_DISTANCE`."""
-    am = state.params.agent_mask
-    n = am.shape[0]
-    d = _norm(state.p_pos[:, None, :] - state.p_pos[None, :, :])  # [N, N]
-    upper = am[:, None] & am[None, :] & (jnp.arange(n)[:, None] < jnp.arange(n)[None, :])
+def _collision_pairs(p_pos: jax.Array, alive: jax.Array) -> jax.Array:
+    """``[]`` float32 alive agent pairs ``i < j`` closer than :data:`COLLISION_DISTANCE`
+    (``p_pos [N, 2]``, ``alive [N]`` bool)."""
+    n = alive.shape[0]
+    d = _norm(p_pos[:, None, :] - p_pos[None, :, :])  # [N, N]
+    upper = alive[:, None] & alive[None, :] & (jnp.arange(n)[:, None] < jnp.arange(n)[None, :])
     return jnp.sum(upper & (d < COLLISION_DISTANCE)).astype(jnp.float32)
 
 
@@ -323,26 +342,18 @@ def evaluate_episode(
         policy: ``policy(key, state, params) -> actions [N, 5]`` (static; a learned actor can
             read its observations as ``env.obs(state)``).
         key: a typed key; split into a reset key and an action key, the policy's key at step
-            ``t`` is ``fold_in(action_key, t)`` (as :func:`jaxcl.envs.jax_rollout.rollout_episode`).
+            ``t`` is ``fold_in(action_key, t)`` (:func:`jaxcl.envs.jax_rollout.policy_episode`).
         n_steps: scan length (static); steps ``t >= params.max_cycles`` are padding (state frozen,
             no reward, no collision).
 
     Returns:
         :class:`EpisodeStats` of the episode.
     """
-    reset_key, action_key = jax.random.split(key)
-    _, state = env.reset(reset_key, params)
-    mask = params.agent_mask  # [N]
-
-    def body(state, t):
-        actions = policy(jax.random.fold_in(action_key, t), state, params)  # [N, A]
-        _, new, reward, _ = env.step_env(state, actions)
-        real = t < params.max_cycles
-        state = jax.tree.map(lambda n, o: jnp.where(real, n, o), new, state)
-        return state, (jnp.where(real, reward, 0.0), jnp.where(real, _collision_pairs(new), 0.0))
-
-    state, (rewards, collisions) = lax.scan(body, state, jnp.arange(n_steps))
-    returns = jnp.sum(rewards, axis=0)  # [N]
+    trace = policy_episode(env, params, policy, key, n_steps)
+    state, mask = trace.state, params.agent_mask  # [N]
+    # After each step: frames 1..T; padding frames have no alive agent, so no collision.
+    collisions = jax.vmap(_collision_pairs)(trace.positions[1:], trace.alive[1:])  # [n_steps]
+    returns = jnp.sum(trace.rewards, axis=0)  # [N]
     agent_return = jnp.sum(jnp.where(mask, returns, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
     return EpisodeStats(
         returns=returns,

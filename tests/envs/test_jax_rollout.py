@@ -1,6 +1,8 @@
 """Jitted pool rollouts and scoring: format contract with the PettingZoo path, padding, parity
 with the host metric, one compile per pool, determinism, and agreement between the backends."""
 
+import itertools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -304,3 +306,72 @@ def test_task_axis_sharded_over_two_devices_equals_one_device():
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["diff"] <= 1e-5 and res["rdiff"] <= 1e-5, res
     assert res["programs"] == 2  # a sharded and an unsharded program
+
+
+# ----------------------------------------------------------------- policy-conditioned rollouts
+
+
+def test_random_policy_is_the_default_to_the_bit(pool_trajs):
+    from jaxcl.envs.jax_rollout import RANDOM
+    from jaxcl.envs.reference import reference_rollout_policy
+
+    assert reference_rollout_policy("random") is RANDOM
+    for a, b in zip(pool_trajs, rollout_tasks(POOL, E, seed=3, policy=RANDOM), strict=True):
+        for name, x, y in zip(a._fields, a, b, strict=True):
+            if isinstance(x, np.ndarray) and name != "package_displacement":
+                np.testing.assert_array_equal(x, y, err_msg=name)
+    default = score_spread_tasks(POOL, E, seed=3)
+    named = score_spread_tasks(POOL, E, seed=3, policy=RANDOM)
+    for x, y in zip(jax.tree.leaves(default.scores), jax.tree.leaves(named.scores), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+# Same N = 3, landmarks 1 / 2 / 3, and local_ratio 0.5 / 0.0 at M = 3.
+SAME_N = [
+    SpreadTask("m1", 3, 1, 0.5, 25),
+    SpreadTask("m2", 3, 2, 0.5, 25),
+    SpreadTask("m3", 3, 3, 0.5, 25),
+    SpreadTask("m3-lr0", 3, 3, 0.0, 25),
+]
+
+
+def test_assignment_separates_landmark_counts_that_random_cannot():
+    from jaxcl.envs.reference import reference_rollout_policy
+
+    def h_and_i(policy):
+        res = score_spread_tasks(SAME_N, 8, seed=0, policy=reference_rollout_policy(policy))
+        return [(s.entropy, s.interference) for s in res.scores]
+
+    rand, assign = h_and_i("random"), h_and_i("assignment")
+    # Random: with common random numbers the walks ignore the landmarks and local_ratio, so H
+    # and I are one function of N, equal to the last digit (issue 14).
+    for h, i in rand[1:]:
+        np.testing.assert_array_equal(h, rand[0][0])
+        np.testing.assert_array_equal(i, rand[0][1])
+    # Assignment: agents head for (and, with N > M, the spare ones stop short of) landmarks, so
+    # M = 1, 2, 3 give three different proximity graphs...
+    for (h1, i1), (h2, i2) in itertools.combinations(assign[:3], 2):
+        assert not (np.array_equal(h1, h2) and np.array_equal(i1, i2))
+    assert assign[0][0].mean() < assign[1][0].mean() < assign[2][0].mean()
+    # ...but local_ratio only weighs the reward, which assignment does not read: same H and I.
+    np.testing.assert_array_equal(assign[2][0], assign[3][0])
+    np.testing.assert_array_equal(assign[2][1], assign[3][1])
+
+
+def test_a_policy_program_compiles_once_and_names_a_task_that_does_not_fit():
+    from jaxcl.envs.jax_rollout import RolloutPolicy, uniform_policy
+    from jaxcl.envs.reference import reference_rollout_policy
+
+    tasks = [SpreadTask("p", 2, 1, max_cycles=5), SpreadTask("q", 3, 2, max_cycles=5)]
+    policy = reference_rollout_policy("greedy")
+    first = score_spread_tasks(tasks, 3, seed=0, policy=policy)
+    again = score_spread_tasks(tasks[::-1], 3, seed=4, policy=reference_rollout_policy("greedy"))
+    assert first.compile_s > 0.0 and again.compile_s == 0.0
+    # A policy with its own program (a run's slots): tasks are padded into it, or refused.
+    small = RolloutPolicy("run:r", jax.tree_util.Partial(uniform_policy), JaxSpread(2, 2))
+    (traj,) = rollout_tasks([SpreadTask("fits", 1, 2, max_cycles=4)], 2, seed=0, policy=small)
+    assert traj.positions.shape == (2, 5, 1, 2)
+    with pytest.raises(
+        ValueError, match=r"task 'q' needs 3 agent / 2 landmark slots; policy run:r has 2 / 2"
+    ):
+        score_spread_tasks(tasks, 2, seed=0, policy=small)
