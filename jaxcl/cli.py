@@ -62,9 +62,13 @@ class Score:
     """Score recorded trajectories (TRAJ.npz), or every task of a suite (--suite: random-policy
     rollouts, table sorted by combined complexity), with the coordination-complexity metric.
     Backends: jax rolls spread tasks out and scores them in one compiled JAX program, pettingzoo
-    uses the real PettingZoo envs; MultiWalker always runs on PettingZoo.
+    uses the real PettingZoo envs; MultiWalker always runs on PettingZoo. --policy scores the
+    trajectories of another policy instead (policy-conditioned complexity, Simple Spread on the
+    jax backend): a reference policy (greedy, braking, assignment) or a trained run's
+    deterministic actors (RUN_DIR, its newest checkpoint or --step); return and success stay the
+    random policy's.
 
-    Example: jaxcl score --suite spread-validation --episodes 20
+    Example: jaxcl score --suite spread-validation --episodes 20 --policy assignment
     """
 
     traj: Annotated[Path | None, tyro.conf.Positional] = None
@@ -77,6 +81,10 @@ class Score:
     """Rollout seed (with --suite)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """Rollouts with --suite: the JAX Simple Spread or the real PettingZoo envs."""
+    policy: str = "random"
+    """Scored policy: random (the paper), greedy, braking, assignment or RUN_DIR (a trained run)."""
+    step: int | None = None
+    """With --policy RUN_DIR: the checkpoint step (default: the newest)."""
     n_goals: int | None = None
     """Goal count (overrides the file's n_goals)."""
     local_ratio: float | None = None
@@ -99,9 +107,16 @@ class Score:
         if (self.traj is None) == (self.suite is None):
             raise ValueError("score: give either a trajectory file or --suite (not both)")
         metric = dict(theta=self.theta, alpha=self.alpha, weights=self.weights)
+        if self.suite is None and (self.policy != "random" or self.step is not None):
+            raise ValueError("--policy/--step: go with --suite (a trajectory file is scored as is)")
         if self.suite is not None:
             result = score.score_suite(
-                self.suite, self.episodes, self.seed, backend=self.backend, **metric
+                self.suite,
+                self.episodes,
+                self.seed,
+                backend=self.backend,
+                policy=_rollout_policy(self.policy, self.step),
+                **metric,
             )
             table, text = score.suite_csv(result), score.suite_text(result)
         else:
@@ -117,7 +132,8 @@ class Score:
 class Validate:
     """Validate the metric on a suite (the paper's Table I): Spearman rho of complexity against
     random-policy difficulty, per family, with permutation p-values, bootstrap CIs and a
-    leave-one-out held-out rho of fitted weights. Backends as for score.
+    leave-one-out held-out rho of fitted weights. Backends as for score. --policy: H, I, O and C
+    on the trajectories of another policy (as for score); the difficulty does not change.
 
     Example: jaxcl validate --suite multiwalker-validation --episodes 20 --out runs/validate
     """
@@ -138,6 +154,10 @@ class Validate:
     """Bootstrap resamples per confidence interval."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """Rollouts: the JAX Simple Spread or the real PettingZoo envs (MultiWalker: always)."""
+    policy: str = "random"
+    """Scored policy: random (the paper), greedy, braking, assignment or RUN_DIR (a trained run)."""
+    step: int | None = None
+    """With --policy RUN_DIR: the checkpoint step (default: the newest)."""
 
     def run(self) -> int:
         from jaxcl.validation.report import validation_text
@@ -152,6 +172,7 @@ class Validate:
             backend=self.backend,
             n_permutations=self.permutations,
             n_boot=self.bootstrap,
+            policy=_rollout_policy(self.policy, self.step),
         )
         for res in results.values():
             print(validation_text(res))
@@ -468,6 +489,16 @@ def _check_seeds(cmd) -> None:
     for flag, seed in seeds:
         if not 0 <= seed <= SEED_MAX:
             raise ValueError(f"{flag}: expected an integer in [0, 2**32 - 1], got {seed}")
+
+
+def _rollout_policy(policy: str, step: int | None):
+    """--policy and --step as score and validate take them: the name (resolved there), or the
+    run folder resolved at --step."""
+    if step is None:
+        return policy
+    from jaxcl.evaluation import resolve_policy
+
+    return resolve_policy(policy, step)
 
 
 def _parse_seeds(text: str) -> tuple[int, ...]:

@@ -1,5 +1,6 @@
-"""What ``jaxcl score`` computes: the metric on a recorded trajectory file, or on random-policy
-rollouts of every task of a suite, as a JSON-ready result, CSV rows and a text table.
+"""What ``jaxcl score`` computes: the metric on a recorded trajectory file, or on rollouts of every
+task of a suite (random-policy by default, or of another policy: ``--policy``), as a JSON-ready
+result, CSV rows and a text table.
 
 Shape legend: ``B`` episodes, ``T`` time, ``N`` agents, ``D`` space.
 """
@@ -144,8 +145,9 @@ def score_suite(
     theta: float,
     alpha: float,
     weights: tuple[float, float, float],
+    policy: Any = "random",
 ) -> dict[str, Any]:
-    """Random-policy rollouts and scores of every task of a suite, sorted by combined ``C``.
+    """Rollouts and scores of every task of a suite, sorted by combined ``C``.
 
     Args:
         suite_name: a built-in suite name or a suite TOML path.
@@ -155,30 +157,46 @@ def score_suite(
         theta: contact radius, normalised units.
         alpha: interference distance scale.
         weights: ``(w_H, w_I, w_O)`` of the combined score.
+        policy: whose trajectories are scored: ``"random"`` (the paper), a reference policy, a
+            run folder or a resolved :class:`~jaxcl.envs.jax_rollout.RolloutPolicy`
+            (:func:`jaxcl.validation.runner.score_tasks`); ``random_*`` stay the random policy's.
 
     Returns:
         ``{"suite", "episodes", "seed", "backend" (the backends that ran, ``+``-joined),
-        "tasks": [{"name", "family", "n_agents", component: {"mean", "std"}, "random_return",
-        "random_success"}]}``.
+        "policy" (its name), "tasks": [{"name", "family", "n_agents", component: {"mean",
+        "std"}, "random_return", "random_success", "policy_return", "policy_success"}]}``.
     """
     from jaxcl.tasks import load_suite
     from jaxcl.validation.runner import score_tasks
 
     suite = load_suite(suite_name)
     records = score_tasks(
-        suite.tasks, episodes, seed, backend=backend, theta=theta, alpha=alpha, weights=weights
+        suite.tasks,
+        episodes,
+        seed,
+        backend=backend,
+        theta=theta,
+        alpha=alpha,
+        weights=weights,
+        policy=policy,
     )
     used = "+".join(sorted({r["backend"] for r in records}))
     records.sort(key=lambda r: r["combined"]["mean"])
     keys = ("name", "family", "n_agents", *COMPONENTS, "random_return", "random_success")
+    keys += _POLICY_KEYS
     tasks = [{k: r[k] for k in keys} for r in records]
     return {
         "suite": suite.name,
         "episodes": episodes,
         "seed": seed,
         "backend": used,
+        "policy": records[0]["policy"],
         "tasks": tasks,
     }
+
+
+#: Per-task fields of the scored policy's own outcome (the random policy's under ``random``).
+_POLICY_KEYS = ("policy_return", "policy_success")
 
 
 def suite_csv(result: Mapping[str, Any]) -> tuple[list[str], list[list]]:
@@ -186,31 +204,43 @@ def suite_csv(result: Mapping[str, Any]) -> tuple[list[str], list[list]]:
     header = ["name", "family", "n_agents"]
     for k in COMPONENTS:
         header += [f"{k}_mean", f"{k}_std"]
-    header += ["random_return", "random_success"]
+    header += ["random_return", "random_success", "policy", *_POLICY_KEYS]
     rows = [
         [t["name"], t["family"], t["n_agents"]]
         + [v for k in COMPONENTS for v in (t[k]["mean"], t[k]["std"])]
-        + [t["random_return"], t["random_success"]]
+        + [t["random_return"], t["random_success"], result["policy"]]
+        + [t[k] for k in _POLICY_KEYS]
         for t in result["tasks"]
     ]
     return header, rows
 
 
 def suite_text(result: Mapping[str, Any]) -> str:
-    """A heading line and the text table of :func:`score_suite`'s result (``mean±std`` cells)."""
+    """A heading line and the text table of :func:`score_suite`'s result (``mean±std`` cells).
+
+    Under a policy other than random the heading names it and two columns give its own return
+    and success; ``return`` and ``success`` stay the random policy's."""
 
     def pm(d: Mapping[str, float]) -> str:
         return f"{d['mean']:.3f}±{d['std']:.3f}"
 
+    policy = result.get("policy", "random")
+    own = policy != "random"
     rows: Sequence[list[str]] = [
         [t["name"], t["family"], str(t["n_agents"])]
         + [pm(t[k]) for k in COMPONENTS]
         + [f"{t['random_return']:.2f}", f"{t['random_success']:.2f}"]
+        + ([f"{t['policy_return']:.2f}", f"{t['policy_success']:.2f}"] if own else [])
         for t in result["tasks"]
     ]
+    who = f"episodes of policy {policy}" if own else "random episodes"
     heading = (
-        f"suite {result['suite']}: {result['episodes']} random episodes per task, "
+        f"suite {result['suite']}: {result['episodes']} {who} per task, "
         f"seed {result['seed']}, backend {result['backend']}"
     )
-    table = format_table(["task", "family", "N", "H", "I", "O", "C", "return", "success"], rows)
-    return heading + "\n" + table
+    header = ["task", "family", "N", "H", "I", "O", "C"]
+    if own:
+        header += ["random return", "random success", "policy return", "policy success"]
+    else:
+        header += ["return", "success"]
+    return heading + "\n" + format_table(header, rows)

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,3 +205,173 @@ def test_help_says_what_the_tool_does_and_shows_examples():
     assert "measure how hard a multi-agent coordination task is" in res.stdout
     for cmd in ("score", "validate", "reproduce", "train", "curriculum"):
         assert f"Example: jaxcl {cmd} " in res.stdout
+
+
+# --------------------------------------------------------------- --policy (policy-conditioned)
+
+#: Same N = 3 with 1, 2 and 3 landmarks, and a 2/2 task: under random H and I are one function of
+#: N (common random numbers), under a goal-directed policy they follow the landmarks.
+POLICY_SUITE = """
+name = "tiny-policy"
+family = "spread"
+[defaults]
+max_cycles = 12
+[[tasks]]
+name = "n2-m2"
+n_agents = 2
+n_landmarks = 2
+[[tasks]]
+name = "n3-m1"
+n_agents = 3
+n_landmarks = 1
+[[tasks]]
+name = "n3-m2"
+n_agents = 3
+n_landmarks = 2
+[[tasks]]
+name = "n3-m3"
+n_agents = 3
+n_landmarks = 3
+"""
+
+
+def _score_json(capsys, *args):
+    assert main(["score", "--episodes", "4", "--json", *args]) == 0
+    out = json.loads(capsys.readouterr().out)
+    return out, {t["name"]: t for t in out["tasks"]}
+
+
+def test_score_policy_random_is_the_default_exactly(tmp_path, capsys):
+    suite = str(_write(tmp_path / "p.toml", POLICY_SUITE))
+    default, _ = _score_json(capsys, "--suite", suite)
+    named, _ = _score_json(capsys, "--suite", suite, "--policy", "random")
+    assert default == named and default["policy"] == "random"
+    for t in default["tasks"]:  # the random policy's own outcome is the random one
+        assert (t["policy_return"], t["policy_success"]) == (
+            t["random_return"],
+            t["random_success"],
+        )
+
+
+def test_score_policy_assignment_scores_its_trajectories(tmp_path, capsys):
+    suite = str(_write(tmp_path / "p.toml", POLICY_SUITE))
+    _, rand = _score_json(capsys, "--suite", suite)
+    out, assign = _score_json(capsys, "--suite", suite, "--policy", "assignment")
+    assert out["policy"] == "assignment"
+    hi = {name: (t["entropy"]["mean"], t["interference"]["mean"]) for name, t in assign.items()}
+    # Random: the N = 3 tasks share H and I exactly; assignment: all three differ.
+    assert (
+        len(
+            {
+                (rand[n]["entropy"]["mean"], rand[n]["interference"]["mean"])
+                for n in hi
+                if n[1] == "3"
+            }
+        )
+        == 1
+    )
+    assert len({hi[n] for n in hi if n[1] == "3"}) == 3
+    assert all(hi[n] != (rand[n]["entropy"]["mean"], rand[n]["interference"]["mean"]) for n in hi)
+    for name, t in assign.items():
+        # O does not depend on the rollout; the random_* fields stay the random policy's.
+        assert t["goal_overlap"] == rand[name]["goal_overlap"]
+        assert (t["random_return"], t["random_success"]) == (
+            rand[name]["random_return"],
+            rand[name]["random_success"],
+        )
+        assert t["policy_return"] > t["random_return"]  # the controller beats random
+    # The text heading and the CSV name the policy.
+    csv_path = tmp_path / "a.csv"
+    args = ["score", "--suite", suite, "--episodes", "4", "--policy", "assignment"]
+    assert main([*args, "--csv", str(csv_path)]) == 0
+    assert "episodes of policy assignment per task" in capsys.readouterr().out.splitlines()[0]
+    rows = list(csv.DictReader(csv_path.open()))
+    assert {r["policy"] for r in rows} == {"assignment"} and "policy_return" in rows[0]
+
+
+def test_policy_errors_are_one_line(tmp_path, capsys):
+    suite = str(_write(tmp_path / "p.toml", POLICY_SUITE))
+    mw = str(Path(__file__).parent / "training" / "tiny.toml")  # spread and MultiWalker tasks
+    cases = [
+        (["score", "--suite", mw, "--policy", "assignment"], "exist only for Simple Spread"),
+        (["score", "--suite", suite, "--policy", "best"], "--policy: expected one of"),
+        (["score", "--suite", suite, "--policy", "braking", "--backend", "pettingzoo"],
+         "use --backend jax"),
+        (["score", "--suite", suite, "--policy", "greedy", "--step", "3"], "--step: goes with"),
+        (["validate", "--suite", mw, "--policy", "greedy", "--out", str(tmp_path / "v")],
+         "'tiny-mw2' is a multiwalker task"),
+    ]  # fmt: skip
+    for args, expect in cases:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert expect in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "v").exists()  # refused before anything was written
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A tiny trained run on the 2/2 task (JAX backend, 4 episodes): n_max = l_max = 2."""
+    from jaxcl.training import train
+
+    from .training.helpers import tiny_config
+
+    out = tmp_path_factory.mktemp("policy") / "run"
+    train(tiny_config(out, episodes=4, eval_every=0, checkpoint_every=2, backend="jax"))
+    return out
+
+
+#: Tasks that fit the tiny run's 2 agent and 2 landmark slots (validate needs four).
+FIT_SUITE = """
+name = "tiny-fit"
+family = "spread"
+[defaults]
+max_cycles = 12
+""" + "".join(
+    f'[[tasks]]\nname = "n{n}-m{m}"\nn_agents = {n}\nn_landmarks = {m}\n'
+    for n, m in ((2, 2), (2, 1), (1, 2), (1, 1))
+)
+
+
+def test_a_run_folder_is_scored_with_its_deterministic_actors(
+    tiny_run, tmp_path, capsys, monkeypatch
+):
+    from jaxcl.evaluation import actor_episodes, load_policy
+    from jaxcl.tasks import SpreadTask
+
+    suite = _write(tmp_path / "fit.toml", FIT_SUITE)
+    out, tasks = _score_json(capsys, "--suite", str(suite), "--policy", str(tiny_run))
+    assert out["policy"] == f"run:{tiny_run}"
+    # The run's actors on the same episode keys as jaxcl evaluate: the same returns.
+    pol = load_policy(tiny_run)
+    stats = actor_episodes(
+        pol.maddpg, pol.actor_params, [SpreadTask("n2-m2", 2, 2, max_cycles=12)], 4, 0, pol.l_max
+    )
+    assert tasks["n2-m2"]["policy_return"] == pytest.approx(
+        float(stats.agent_return.mean()), abs=1e-5
+    )
+    # --step picks another checkpoint (another policy).
+    step2, _ = _score_json(capsys, "--suite", str(suite), "--policy", str(tiny_run), "--step", "2")
+    assert step2["tasks"] != out["tasks"]
+    # A folder below the working directory is named relative to it (no machine path in JSON).
+    monkeypatch.chdir(tiny_run.parent)
+    rel, _ = _score_json(capsys, "--suite", str(suite), "--policy", str(tiny_run))
+    assert rel["policy"] == "run:run" and rel["tasks"] == out["tasks"]
+    monkeypatch.undo()
+    # validate records the policy in its JSON and its text.
+    val = tmp_path / "val"
+    args = ["validate", "--suite", str(suite), "--episodes", "4", "--out", str(val)]
+    assert (
+        main([*args, "--permutations", "20", "--bootstrap", "10", "--policy", str(tiny_run)]) == 0
+    )
+    assert f"policy run:{tiny_run}" in capsys.readouterr().out
+    res = json.loads((val / "validation.json").read_text())
+    assert res["policy"] == f"run:{tiny_run}"
+    assert f"trajectories of policy run:{tiny_run}" in (val / "validation.md").read_text()
+
+
+def test_a_task_that_does_not_fit_the_runs_slots_is_named(tiny_run, tmp_path, capsys):
+    suite = str(_write(tmp_path / "p.toml", POLICY_SUITE))
+    assert main(["score", "--suite", suite, "--policy", str(tiny_run)]) == 2
+    err = capsys.readouterr().err
+    assert "task 'n3-m1' needs 3 agent / 1 landmark slots" in err
+    assert "has 2 / 2 (n_max / l_max)" in err and len(err.strip().splitlines()) == 1

@@ -206,7 +206,7 @@ def _markdown(result: Mapping) -> str:
         f"# Validation: {result['suite']} ({result['family']})",
         "",
         f"Episodes per task: {result['episodes']}; seed: {result['seed']}; difficulty: "
-        f"{_difficulty_text(result.get('difficulty', 'return'))}.",
+        f"{_difficulty_text(result.get('difficulty', 'return'))}{_policy_text(result)}.",
         "",
         "| metric | ρ | p | 95 % CI |",
         "|---|---:|---:|---|",
@@ -252,6 +252,13 @@ def _markdown(result: Mapping) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _policy_text(result: Mapping) -> str:
+    """``"; H, I, O, C on trajectories of policy P"`` for a policy other than random, else ``""``
+    (the paper's protocol, unchanged text)."""
+    policy = result.get("policy", "random")
+    return "" if policy == "random" else f"; H, I, O, C on trajectories of policy {policy}"
 
 
 def _difficulty_text(mode: str) -> str:
@@ -336,7 +343,7 @@ def validation_text(result: Mapping) -> str:
     """
     heading = (
         f"{result['suite']} ({result['family']}), {result['episodes']} episodes, "
-        f"seed {result['seed']}, backend {result['backend']}"
+        f"seed {result['seed']}, backend {result['backend']}{_policy_text(result)}"
     )
     rows = [
         [

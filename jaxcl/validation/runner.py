@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcl.envs import Trajectories, rollout
+from jaxcl.envs.jax_rollout import RANDOM, RolloutPolicy
 from jaxcl.metrics import (
     DEFAULT_ALPHA,
     DEFAULT_THETA,
@@ -49,8 +50,13 @@ def score_tasks(
     theta: float = DEFAULT_THETA,
     alpha: float = DEFAULT_ALPHA,
     weights: Sequence[float] = DEFAULT_WEIGHTS,
+    policy: str | RolloutPolicy = "random",
 ) -> list[dict]:
     """Rolls out ``episodes`` uniform-random episodes per task and scores them.
+
+    With another ``policy`` (policy-conditioned complexity), H, I, O and C are those of that
+    policy's trajectories (JAX Simple Spread, same episode keys); the ``random_*`` fields stay
+    the uniform-random policy's, so the difficulty of Table I does not change.
 
     Backends:
 
@@ -73,6 +79,10 @@ def score_tasks(
         progress: tqdm bars over PettingZoo tasks and episodes; ``None`` = only when stdout is a
             terminal (the JAX program has no bar).
         theta, alpha, weights: metric hyper-parameters.
+        policy: ``"random"`` (the paper), a reference policy's name or a run folder
+            (:func:`jaxcl.evaluation.resolve_policy`), or a resolved
+            :class:`~jaxcl.envs.jax_rollout.RolloutPolicy`; other than random: spread tasks and
+            the ``jax`` backend only.
 
     Returns:
         One record per task, in input order: ``{"name", "family", "n_agents", "n_goals",
@@ -88,14 +98,27 @@ def score_tasks(
         program rolls out and scores, ``rollout_s`` is its compiled wall (results on the host)
         and includes the metric, so ``metric_s = metric_steady_s = 0.0``; ``compile_s`` is its
         trace and compile time (0.0 when the shape was compiled earlier in the process).
+        Every record also has ``"policy"`` (the policy's name: ``"random"``, ``"assignment"``,
+        ``"run:<folder>"``…), ``"policy_return"`` and ``"policy_success"`` (that policy's own
+        mean per-agent return and success rate; the random ones under ``"random"``); the
+        policy's program adds its time to ``rollout_s`` and ``compile_s``.
 
     Raises:
-        ValueError: an unknown ``backend``, ``episodes < 1`` or a bad seed.
+        ValueError: an unknown ``backend`` or ``policy``, ``episodes < 1``, a bad seed, a policy
+            other than random with a MultiWalker task or the ``pettingzoo`` backend, or a task
+            that does not fit a run's slots.
     """
     check_backend(backend)
     if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
         raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
     hyper = {"theta": theta, "alpha": alpha, "weights": weights}
+    policy = as_rollout_policy(policy)
+    own = None  # the policy's own PoolScores, when it is not the random one
+    if policy.name != RANDOM.name:
+        check_policy_tasks(policy, tasks, backend)
+        from jaxcl.envs.jax_rollout import score_spread_tasks
+
+        own = score_spread_tasks(list(tasks), episodes, seed, policy=policy, **hyper)
     jax_idx = [i for i, t in enumerate(tasks) if backend == "jax" and isinstance(t, SpreadTask)]
     pz_idx = [i for i in range(len(tasks)) if i not in set(jax_idx)]
     # Per task: (backend, scores, per-agent returns [B, N], success, length, displacement, times)
@@ -163,6 +186,11 @@ def score_tasks(
     for i, task in enumerate(tasks):
         used, task_scores, returns, success, length, disp, times = results[i]
         per_agent = np.asarray(returns).mean(axis=1)  # [B]: mean over the task's agents
+        own_returns, own_success = returns, success
+        if own is not None:  # the metric of the policy's trajectories, its time added
+            task_scores, own_returns, own_success = own.scores[i], own.returns[i], own.success[i]
+            share = 1.0 / len(tasks)
+            times = (times[0] + own.run_s * share, *times[1:3], times[3] + own.compile_s * share)
         rec = {
             "name": task.name,
             "family": task.family,
@@ -186,9 +214,41 @@ def score_tasks(
             metric_s=metric_t,
             metric_steady_s=steady_t,
             compile_s=compile_t,
+            policy=policy.name,
+            policy_return=float(np.asarray(own_returns).mean(axis=1).mean()),
+            policy_success=float(np.mean(own_success)),
         )
         records.append(rec)
     return records
+
+
+def as_rollout_policy(policy: str | RolloutPolicy) -> RolloutPolicy:
+    """``policy`` resolved: ``"random"`` is :data:`~jaxcl.envs.jax_rollout.RANDOM`, another
+    name or a run folder goes through :func:`jaxcl.evaluation.resolve_policy`."""
+    if isinstance(policy, RolloutPolicy):
+        return policy
+    if policy == RANDOM.name:
+        return RANDOM
+    from jaxcl.evaluation import resolve_policy  # a run's checkpoint: orbax, the learner
+
+    return resolve_policy(policy)
+
+
+def check_policy_tasks(policy: RolloutPolicy, tasks: Sequence[Task], backend: str) -> None:
+    """ValueError unless a policy other than random can run every task: Simple Spread tasks on
+    the ``jax`` backend (the reference policies and learned actors act on the JAX Simple
+    Spread; MultiWalker has neither)."""
+    bad = [t for t in tasks if not isinstance(t, SpreadTask)]
+    if bad:
+        raise ValueError(
+            f"--policy {policy.name}: the reference policies and learned actors exist only for "
+            f"Simple Spread; {bad[0].name!r} is a {bad[0].family} task (use --policy random)"
+        )
+    if backend != "jax":
+        raise ValueError(
+            f"--policy {policy.name}: runs on the JAX Simple Spread; use --backend jax "
+            f"(got {backend!r})"
+        )
 
 
 def score_many(
@@ -253,6 +313,7 @@ def validate_suite(
     progress: bool | None = None,
     n_permutations: int = 10000,
     n_boot: int = 2000,
+    policy: str | RolloutPolicy = "random",
 ) -> dict[str, dict]:
     """Table I of a suite, per family, written to disk.
 
@@ -273,19 +334,29 @@ def validate_suite(
         progress: progress bars; ``None`` = only on a terminal.
         n_permutations: permutations per p-value.
         n_boot: bootstrap resamples per interval.
+        policy: whose trajectories H, I, O and C are computed on (:func:`score_tasks`):
+            ``"random"`` (the paper), a reference policy, a run folder or a
+            :class:`~jaxcl.envs.jax_rollout.RolloutPolicy`. The difficulty does not change with
+            it; the JSON records its name as ``"policy"``.
 
     Returns:
         ``{family: result}`` with each result as written to its ``validation.json``.
 
     Raises:
         ValueError: unknown suite or ``backend``, a family with fewer than 4 tasks, a
-            non-writable ``out_dir``.
+            non-writable ``out_dir``, an unknown ``policy`` or one that cannot run the suite
+            (:func:`check_policy_tasks`).
     """
     check_backend(backend)
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
+    policy = as_rollout_policy(policy)  # before anything is written
+    if policy.name != RANDOM.name:
+        check_policy_tasks(policy, suite.tasks, backend)
     out_dir = Path(out_dir)
     ensure_writable_dir(out_dir)
-    records = score_tasks(suite.tasks, episodes, seed, backend=backend, progress=progress)
+    records = score_tasks(
+        suite.tasks, episodes, seed, backend=backend, progress=progress, policy=policy
+    )
     results = {}
     for family in suite.families:
         fam_records = [r for r in records if r["family"] == family]
@@ -301,7 +372,7 @@ def validate_suite(
         for row in table["tasks"]:
             rec = extra[row["name"]]
             keys = ("random_return_std", "mean_length", "package_displacement", "backend")
-            for key in (*keys, "rollout_s"):
+            for key in (*keys, "rollout_s", "policy_return", "policy_success"):
                 row[key] = rec[key]
             for key in _COMPONENTS:
                 row[f"{key}_std"] = rec[key]["std"]
@@ -312,6 +383,7 @@ def validate_suite(
             "seed": int(seed),
             # The path that produced this family's records (MultiWalker: always PettingZoo).
             "backend": "+".join(sorted({r["backend"] for r in fam_records})),
+            "policy": policy.name,
             **table,
             "rollout_s": float(sum(r["rollout_s"] for r in fam_records)),
             "metric_s": float(sum(r["metric_s"] for r in fam_records)),
