@@ -146,8 +146,18 @@ class Validate:
     """Seed of rollouts, permutations and bootstrap."""
     out: Path = Path("runs/validate")
     """Output directory: validation.json, validation.md, validation.png (per family)."""
-    difficulty: Literal["return", "success"] = "return"
-    """Empirical difficulty: negated mean per-agent random return, or 1 - random success rate."""
+    difficulty: Literal["return", "success", "learned"] = "return"
+    """Empirical difficulty: negated mean per-agent random return, 1 - random success rate, or
+    learned = 1 - gap closed by the strong preset trained --budget-steps per task (spread only;
+    runs in OUT/learned/<task>/, a rerun resumes them)."""
+    budget_steps: int = 200_000
+    """With --difficulty learned: env steps of training per task and seed."""
+    seeds: str = "0,1,2"
+    """With --difficulty learned: training seeds, comma-separated (one program per task)."""
+    preset: Literal["paper", "strong"] = "strong"
+    """With --difficulty learned: the MADDPG preset trained."""
+    eval_episodes: int = 500
+    """With --difficulty learned: final evaluation episodes per seed and per reference policy."""
     permutations: int = 10000
     """Permutations per p-value."""
     bootstrap: int = 2000
@@ -160,20 +170,40 @@ class Validate:
     """With --policy RUN_DIR: the checkpoint step (default: the newest)."""
 
     def run(self) -> int:
+        import signal
+
+        from jaxcl.validation.learned import LearnedConfig, LearnedStopped
         from jaxcl.validation.report import validation_text
         from jaxcl.validation.runner import validate_suite
 
-        results = validate_suite(
-            self.suite,
-            self.episodes,
-            self.seed,
-            self.out,
-            difficulty=self.difficulty,
-            backend=self.backend,
-            n_permutations=self.permutations,
-            n_boot=self.bootstrap,
-            policy=_rollout_policy(self.policy, self.step),
-        )
+        learned = None
+        if self.difficulty == "learned":
+            learned = LearnedConfig(
+                budget_steps=self.budget_steps,
+                seeds=_parse_seeds(self.seeds),
+                preset=self.preset,
+                eval_episodes=self.eval_episodes,
+            )
+        try:
+            results = validate_suite(
+                self.suite,
+                self.episodes,
+                self.seed,
+                self.out,
+                difficulty=self.difficulty,
+                backend=self.backend,
+                n_permutations=self.permutations,
+                n_boot=self.bootstrap,
+                learned=learned,
+                policy=_rollout_policy(self.policy, self.step),
+            )
+        except LearnedStopped as stop:
+            print(
+                f"stopped by {stop.args[0]} while training {stop.args[1]} (checkpointed); rerun "
+                "the same command to continue",
+                file=sys.stderr,
+            )
+            return 128 + int(getattr(signal, stop.args[0]))
         for res in results.values():
             print(validation_text(res))
         print(f"wrote {self.out}")
@@ -271,6 +301,9 @@ class Train:
     """Critic Adam learning rate (paper: 1e-3)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """jax: one jitted program on the JAX Simple Spread; pettingzoo: the host loop on mpe2."""
+    final_episodes: int = 500
+    """Spread: evaluate the final policy on this many episodes against the four ceilings and
+    report gap closed (DIR/final_evaluation.json; 0 = skip). MultiWalker: no ceilings, skipped."""
 
     def config(self):
         from jaxcl.training import TrainConfig
@@ -308,6 +341,13 @@ class Train:
 
             print(f"stopped by {s['stopped']}; continue with --resume", file=sys.stderr)
             return 128 + int(getattr(signal, s["stopped"]))
+        if self.final_episodes < 0:
+            raise ValueError(f"--final-episodes: expected >= 0, got {self.final_episodes}")
+        from jaxcl.evaluation import evaluate_text, final_evaluation
+
+        row = final_evaluation(self.out, self.final_episodes)
+        if row is not None:
+            print("final policy: " + evaluate_text(row))
         return 0
 
 
@@ -348,6 +388,9 @@ class Curriculum:
     """Random-policy episodes per pool task for the complexity scores."""
     checkpoint_every: int = 100
     """Checkpoint every this many training episodes per run (and at the end)."""
+    final_episodes: int = 200
+    """Spread: each seed's final policy on this many target episodes against the four ceilings
+    (gap closed in summary.json; 0 = skip)."""
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
@@ -375,6 +418,7 @@ class Curriculum:
                 ),
                 score_episodes=self.score_episodes,
                 checkpoint_every=self.checkpoint_every,
+                final_episodes=self.final_episodes,
                 jobs=self.jobs,
                 resume=self.resume,
                 backend=self.backend,

@@ -47,6 +47,7 @@ from typing import Any
 from jaxcl.compare_report import budget_warning, comparison_markdown, comparison_text, seed_progress
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
+from jaxcl.evaluation import final_evaluation
 from jaxcl.intervals import mean_ci, rate_ci
 from jaxcl.target_outcomes import paired_comparisons, seed_outcomes, strategy_outcomes
 from jaxcl.tasks import load_suite
@@ -89,6 +90,9 @@ class ComparisonConfig:
     """MADDPGConfig overrides, identical for every strategy."""
     checkpoint_every: int = 100
     """Checkpoint every this many episodes per run."""
+    final_episodes: int = 200
+    """Spread: each seed's final policy on this many target episodes against the four ceilings
+    (``gap_closed`` per seed and over seeds; ``seed<s>/final_evaluation.json``); 0 = skip."""
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
@@ -107,6 +111,8 @@ class ComparisonConfig:
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds: give distinct seeds, got {list(self.seeds)}")
+        if self.final_episodes < 0:
+            raise ValueError(f"final_episodes: expected >= 0, got {self.final_episodes}")
         if self.budget_steps < 1:
             raise ValueError(f"budget_steps: expected >= 1, got {self.budget_steps}")
         if self.jobs < 1:
@@ -285,6 +291,9 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
             stopped=res.get("stopped"),
             update_fraction=res.get("update_fraction"),
         )
+        final = final_evaluation(c.out, cfg.final_episodes)
+        row["final_evaluation"] = final
+        row["gap_closed"] = None if final is None else final["gap_closed"]
         per_seed.append(row)
     summary = {
         "complete": True,
@@ -406,6 +415,7 @@ def aggregate(per_seed: Sequence[Mapping], budget_steps: int | None = None) -> d
     keys = (
         "final_return",
         "final_success",
+        "gap_closed",
         "final_displacement",
         "steps_to_threshold",
         "episodes_to_threshold",

@@ -54,6 +54,7 @@ def comparison_markdown(
         "strategy",
         "final target return",
         "final target success",
+        "gap closed",
         "completion rate",
         "seeds reaching threshold",
         "mean env steps to threshold (seeds reaching it)",
@@ -80,6 +81,7 @@ def comparison_markdown(
             s["strategy"],
             cell(a["final_return"]),
             cell(a["final_success"]),
+            cell(a["gap_closed"]) if (a.get("gap_closed") or {}).get("mean") is not None else "—",
             cell(a["completion_rate"]),
             f"{a['reached_threshold']}/{a['seeds']}",
             cell(a["steps_to_threshold"], 0),
@@ -152,6 +154,7 @@ def comparison_text(summary: Mapping) -> str:
     rows = [
         ["final target return", ci(agg["final_return"])],
         ["final target success", ci(agg["final_success"])],
+        ["gap closed (0 = random, 1 = assignment)", ci(agg.get("gap_closed"))],
         ["completion rate", ci(agg["completion_rate"])],
         ["seeds reaching threshold", f"{agg['reached_threshold']}/{agg['seeds']}"],
         [

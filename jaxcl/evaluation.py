@@ -329,3 +329,32 @@ def evaluate_text(row: dict[str, Any]) -> str:
         f"collisions {row['collisions_per_episode']:.2f} per episode; gap closed "
         f"{row['gap_closed']:.2f} (0 = random, 1 = assignment). Ceilings: {refs}."
     )
+
+
+#: Seed of the final evaluation's spawns in training summaries (disjoint from training seeds).
+FINAL_EVAL_SEED = 10_000
+
+
+def final_evaluation(
+    run_dir: str | Path, episodes: int, seed: int = FINAL_EVAL_SEED
+) -> dict[str, Any] | None:
+    """The final policy of a finished run against the four ceilings, as training and curriculum
+    summaries report it (the fields of :func:`evaluate`, ``gap_closed`` included), also written
+    to ``run_dir/final_evaluation.json``.
+
+    Returns:
+        The :func:`evaluate` row, or None for a run that is not Simple Spread (MultiWalker has no
+        reference ceilings) or when ``episodes`` is 0.
+    """
+    run_dir = Path(run_dir)
+    saved = json.loads((run_dir / "config.json").read_text())
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    config = TrainConfig(**{k: v for k, v in saved.items() if k in names})
+    if episodes <= 0 or config.resolve().family != "spread":
+        return None
+    row = evaluate(run_dir, episodes=int(episodes), seed=int(seed))
+    row["run"] = run_dir.name  # the folder's own name: no machine path in a result file
+    tmp = run_dir / "final_evaluation.json.tmp"
+    tmp.write_text(json.dumps(row, indent=1) + "\n")
+    tmp.replace(run_dir / "final_evaluation.json")
+    return row

@@ -273,6 +273,12 @@ def test_tiny_comparison_end_to_end(tmp_path, backend):
     assert seed0["env_steps"] >= 120 and seed0["episodes"] == 15  # 8-step episodes
     # Budget of 15 episodes with a 4-episode timeout: the scheduler reached the target.
     assert seed0["sequence_progress"] == 1.0
+    # The final policy against the target's ceilings (200 episodes by default).
+    final = seed0["final_evaluation"]
+    assert final["task"] == "p-n2-m2" and final["episodes"] == 200
+    assert seed0["gap_closed"] == pytest.approx(final["gap_closed"])
+    assert saved["aggregate"]["gap_closed"]["n"] == len(seeds)
+    assert (out / "seed0" / "final_evaluation.json").is_file()
     assert (out / "seed0" / "metrics.jsonl").exists() and (out / "pool_scores.json").exists()
     assert summary["aggregate"]["seeds"] == len(seeds)
     assert saved["backend"] == backend

@@ -48,6 +48,8 @@ def _args(pool, out, budget):
         "3",
         "--threshold",
         "1.0",
+        "--final-episodes",
+        "0",
         "--eval-every",
         "1000",
         "--eval-episodes",

@@ -37,9 +37,21 @@ METRIC_LABELS = {
     "entropy": "entropy H",
     "interference": "interference I",
     "parameter": "agent count (baseline)",
+    "random_difficulty": "random-policy difficulty (−random return)",
 }
 
+#: The extra predictor row of a learned-difficulty table: does the cheap random-policy measure
+#: (Table I's difficulty) predict learnability at all? Record key: ``random_return`` (negated).
+LEARNED_EXTRA_ROW = "random_difficulty"
+
+#: The difficulty modes of :func:`validate_table`: the random-policy ones
+#: (:data:`~jaxcl.validation.difficulty.DIFFICULTY_MODES`) and ``"learned"`` (the records'
+#: ``learned_difficulty`` = 1 − gap closed, :mod:`jaxcl.validation.learned`).
+TABLE_DIFFICULTIES = ("return", "success", "learned")
+
 _COMPONENT_KEYS = ("entropy", "interference", "goal_overlap")
+#: Per-task learned-difficulty fields kept in a learned table's task rows.
+_LEARNED_KEYS = ("gap_closed_mean", "gap_closed_se", "success_mean", "per_seed", "references")
 _REQUIRED_RESULT_KEYS = ("suite", "family", "episodes", "seed", "rows", "heldout", "tasks")
 
 
@@ -86,7 +98,10 @@ def validate_table(
             ``interference``, ``goal_overlap``, ``combined`` (numbers, or ``{"mean": ...}``
             mappings as ``jaxcl score --json`` prints them) and ``random_return`` and/or
             ``random_success`` (the one the difficulty needs is required).
-        difficulty_key: ``"return"`` or ``"success"``.
+        difficulty_key: ``"return"``, ``"success"`` or ``"learned"``: the records'
+            ``learned_difficulty`` (1 − gap closed, :mod:`jaxcl.validation.learned`), with one
+            more row, ``random_difficulty`` (the negated random return as a predictor), and
+            each task row's ``learned`` block (gap closed per seed, references).
         seed: seed of every row's generator.
         n_permutations: permutations per p-value.
         n_boot: bootstrap resamples per interval.
@@ -127,7 +142,17 @@ def validate_table(
     suc = [
         _number(r, "random_success", w, required=False) for r, w in zip(records, where, strict=True)
     ]
+    learned = difficulty_key == "learned"
     needed = {"return": ("random_return", ret), "success": ("random_success", suc)}
+    if learned:
+        # The learned difficulty is the predicted quantity; the random-policy one a predictor.
+        needed["learned"] = (
+            "learned_difficulty",
+            [_number(r, "learned_difficulty", w) for r, w in zip(records, where, strict=True)],
+        )
+        for w, v in zip(where, ret, strict=True):
+            if v is None:
+                raise ValueError(f"{w}: missing key 'random_return' (a predictor of learned)")
     if difficulty_key not in needed:
         # empirical_difficulty raises the canonical unknown-mode error.
         empirical_difficulty(mode=difficulty_key)
@@ -135,10 +160,17 @@ def validate_table(
     for w, v in zip(where, values, strict=True):
         if v is None:
             raise ValueError(f"{w}: missing key {key!r} (needed for difficulty {difficulty_key!r})")
-    difficulty = empirical_difficulty(**{key: values}, mode=difficulty_key)
+    if learned:
+        difficulty = np.asarray(values, dtype=np.float64)
+    else:
+        difficulty = empirical_difficulty(**{key: values}, mode=difficulty_key)
 
+    predictors = dict(METRIC_KEYS)
+    if learned:
+        col[LEARNED_EXTRA_ROW] = -np.asarray(ret, dtype=np.float64)
+        predictors[LEARNED_EXTRA_ROW] = LEARNED_EXTRA_ROW
     rows = []
-    for metric, rec_key in METRIC_KEYS.items():
+    for metric, rec_key in predictors.items():
         rc = rank_correlation(
             col[rec_key],
             difficulty,
@@ -162,6 +194,9 @@ def validate_table(
         }
         for i in range(len(records))
     ]
+    if learned:
+        for row, rec in zip(tasks, records, strict=True):
+            row["learned"] = {k: rec[k] for k in _LEARNED_KEYS if k in rec}
     return {
         "difficulty": difficulty_key,
         "seed": seed,
@@ -265,6 +300,7 @@ def _difficulty_text(mode: str) -> str:
     return {
         "return": "negated mean per-agent random-policy return",
         "success": "1 − random-policy success rate",
+        "learned": "learned, 1 − gap closed by the trained policy (random → assignment)",
     }.get(mode, str(mode))
 
 

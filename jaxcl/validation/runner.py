@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from jaxcl.metrics import (
 )
 from jaxcl.tasks import SpreadTask, Suite, Task, load_suite
 from jaxcl.validation.report import validate_table, write_validation_outputs
+
+if TYPE_CHECKING:
+    from jaxcl.validation.learned import LearnedConfig
 
 _COMPONENTS = ("entropy", "interference", "goal_overlap", "combined")
 
@@ -313,6 +317,7 @@ def validate_suite(
     progress: bool | None = None,
     n_permutations: int = 10000,
     n_boot: int = 2000,
+    learned: LearnedConfig | None = None,
     policy: str | RolloutPolicy = "random",
 ) -> dict[str, dict]:
     """Table I of a suite, per family, written to disk.
@@ -327,13 +332,16 @@ def validate_suite(
         episodes: random-policy episodes per task.
         seed: seed of rollouts, permutations and bootstrap.
         out_dir: output directory (created).
-        difficulty: ``"return"`` (negated mean per-agent random return) or ``"success"``
-            (1 − random success rate).
+        difficulty: ``"return"`` (negated mean per-agent random return), ``"success"``
+            (1 − random success rate) or ``"learned"`` (1 − gap closed by the ``learned``
+            protocol's trained policies, :mod:`jaxcl.validation.learned`; Simple Spread only;
+            runs go to ``out_dir/learned/<task>/`` and a rerun resumes them).
         backend: rollout backend of :func:`score_tasks`, ``"jax"`` (spread in pure JAX,
             MultiWalker on PettingZoo, there is no JAX MultiWalker) or ``"pettingzoo"``.
         progress: progress bars; ``None`` = only on a terminal.
         n_permutations: permutations per p-value.
         n_boot: bootstrap resamples per interval.
+        learned: the training budget, seeds and evaluation of ``difficulty="learned"``.
         policy: whose trajectories H, I, O and C are computed on (:func:`score_tasks`):
             ``"random"`` (the paper), a reference policy, a run folder or a
             :class:`~jaxcl.envs.jax_rollout.RolloutPolicy`. The difficulty does not change with
@@ -348,15 +356,45 @@ def validate_suite(
             (:func:`check_policy_tasks`).
     """
     check_backend(backend)
+    suite_arg = suite if isinstance(suite, str | Path) else None
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
+    if (difficulty == "learned") != (learned is not None):
+        raise ValueError("difficulty: 'learned' needs the learned protocol (and only it does)")
     policy = as_rollout_policy(policy)  # before anything is written
     if policy.name != RANDOM.name:
         check_policy_tasks(policy, suite.tasks, backend)
     out_dir = Path(out_dir)
     ensure_writable_dir(out_dir)
+    if learned is not None:
+        # Fails before any rollout on a family without ceilings (MultiWalker).
+        bad = [t.name for t in suite.tasks if t.family != "spread"]
+        if bad:
+            raise ValueError(
+                f"--difficulty learned: needs the reference ceilings of Simple Spread; {bad} are "
+                "not spread tasks (MultiWalker has no assignment controller to measure a gap)"
+            )
     records = score_tasks(
         suite.tasks, episodes, seed, backend=backend, progress=progress, policy=policy
     )
+    if learned is not None:
+        from jaxcl.validation.learned import learned_difficulty
+
+        suite_ref = None if suite_arg is None else str(suite_arg)
+        learned_recs = learned_difficulty(suite.tasks, learned, out_dir, suite=suite_ref)
+        excluded = {r["name"]: r["excluded"] for r in learned_recs if r.get("excluded")}
+        kept = []
+        for rec, lrn in zip(records, learned_recs, strict=True):
+            if rec["name"] in excluded:
+                continue
+            rec["learned_difficulty"] = lrn["difficulty"]
+            rec.update({k: lrn[k] for k in (*_LEARNED_KEYS, "train_wall_s")})
+            kept.append(rec)
+        if excluded and len(kept) < 4:
+            raise ValueError(
+                f"--difficulty learned: {len(kept)} tasks are left after excluding those without "
+                f"a random -> assignment gap ({', '.join(excluded)}); validation needs at least 4"
+            )
+        records = kept
     results = {}
     for family in suite.families:
         fam_records = [r for r in records if r["family"] == family]
@@ -385,6 +423,7 @@ def validate_suite(
             "backend": "+".join(sorted({r["backend"] for r in fam_records})),
             "policy": policy.name,
             **table,
+            **({"learned": _learned_protocol(learned, fam_records, excluded)} if learned else {}),
             "rollout_s": float(sum(r["rollout_s"] for r in fam_records)),
             "metric_s": float(sum(r["metric_s"] for r in fam_records)),
             "metric_steady_s": float(sum(r["metric_steady_s"] for r in fam_records)),
@@ -394,6 +433,28 @@ def validate_suite(
         write_validation_outputs(target, result)
         results[family] = result
     return results
+
+
+#: Learned-difficulty fields copied from :func:`~jaxcl.validation.learned.learned_difficulty`
+#: records into the task records (and the JSON's task rows).
+_LEARNED_KEYS = ("gap_closed_mean", "gap_closed_se", "success_mean", "per_seed", "references")
+
+
+def _learned_protocol(learned, records: Sequence[Mapping], excluded: Mapping[str, str]) -> dict:
+    """The learned protocol as the JSON states it, the tasks left out (and why), and the
+    training wall time it took."""
+    return {
+        "budget_steps": int(learned.budget_steps),
+        "seeds": list(learned.seeds),
+        "preset": learned.preset,
+        "buffer_size": learned.buffer_size,
+        "eval_episodes": int(learned.eval_episodes),
+        "eval_seed": int(learned.eval_seed),
+        "definition": "1 - mean over seeds of gap closed = (R - R_random) / (R_assignment - "
+        "R_random), final deterministic policy, reference policies on the same spawns",
+        "train_wall_s": float(sum(r.get("train_wall_s", 0.0) for r in records)),
+        "excluded": dict(excluded),
+    }
 
 
 def ensure_writable_dir(out_dir: Path) -> None:

@@ -24,14 +24,14 @@ TINY = [
 
 def train_args(out, backend, *extra):
     return ["train", "--task", "tiny-n2-m2", "--suite", SUITE, "--out", str(out), *TINY,
-            "--backend", backend, *extra]  # fmt: skip
+            "--backend", backend, "--final-episodes", "0", *extra]  # fmt: skip
 
 
 def curriculum_args(out, backend, *extra, checkpoint_every=1000):
     return ["curriculum", "--pool", POOL, "--out",
             str(out), "--strategy", "target", "--eval-every", "5", "--eval-episodes", "2",
             "--score-episodes", "2", "--checkpoint-every", str(checkpoint_every), "--backend", backend,
-            *extra]  # fmt: skip
+            "--final-episodes", "0", *extra]  # fmt: skip
 
 
 def run(args, timeout=300):

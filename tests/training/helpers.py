@@ -53,5 +53,8 @@ def tiny_cli_args(out, *extra):
         # The CLI's default is the strong preset; these tests mirror tiny_config (paper).
         "--preset",
         "paper",
+        # The final evaluation against the ceilings compiles its own programs: one test has it.
+        "--final-episodes",
+        "0",
         *extra,
     ]
