@@ -3,17 +3,20 @@
 Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
 writes <out>/table.md (per strategy, then the paired differences complexity − each strategy over
 the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
-<out>/learning_curves.png, <out>/progression_heatmap.png and <out>/metadata.json.
+<out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
+per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
+stopped table up (strategies with checkpoints continue, the rest start).
 """
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 from jaxcl.compare import comparison_markdown, paired_comparisons, run_strategies
 from jaxcl.curriculum import SchedulerConfig
-from jaxcl.figures import learning_curves, progression_heatmap
+from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
 from jaxcl.metadata import write_metadata
 
 SMOKE = dict(
@@ -44,6 +47,15 @@ def main(name, pool, strategies, defaults, doc):
         help="jax: spread seeds in one jitted program (MultiWalker always PettingZoo)",
     )
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / name)
+    ap.add_argument(
+        "--preset",
+        choices=("paper", "strong"),
+        default=defaults.get("preset", "paper"),
+        help="MADDPG preset, the same for every strategy (paper: the paper-faithful tables)",
+    )
+    ap.add_argument("--checkpoint-every", type=int, default=100, help="training episodes")
+    ap.add_argument("--final-episodes", type=int, default=200, help="final target evaluation")
+    ap.add_argument("--resume", action="store_true", help="continue every strategy's runs")
     args = ap.parse_args()
     settings = dict(
         budget_steps=args.budget_steps,
@@ -52,15 +64,29 @@ def main(name, pool, strategies, defaults, doc):
         eval_episodes=args.eval_episodes,
         score_episodes=defaults.get("score_episodes", 20),
         maddpg=defaults.get("maddpg", {}),
+        preset=args.preset,
+        checkpoint_every=args.checkpoint_every,
+        final_episodes=args.final_episodes,
+        resume=args.resume,
     )
     if args.smoke:
         settings.update(SMOKE)
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
-    summaries = run_strategies(
-        pool, chosen, args.out, scheduler=sched, jobs=args.jobs, backend=args.backend, **settings
-    )
+    summaries = []
+    for strategy in chosen:
+        # --resume continues the strategies that have checkpoints and starts the others, so one
+        # command picks a many-session table up wherever the last session stopped.
+        ckpt = args.out / strategy / "checkpoints"
+        started = ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
+        one = {**settings, "resume": settings["resume"] and started}
+        summaries += run_strategies(
+            pool, [strategy], args.out, scheduler=sched, jobs=args.jobs, backend=args.backend, **one
+        )
+        if not summaries[-1].get("complete", True):
+            print(f"stopped by {summaries[-1]['stopped']}; rerun with --resume", file=sys.stderr)
+            sys.exit(143)
     paired = paired_comparisons(summaries)
     (args.out / "paired.json").write_text(json.dumps(paired, indent=2) + "\n")
     table = comparison_markdown(summaries, paired=paired)
@@ -68,6 +94,9 @@ def main(name, pool, strategies, defaults, doc):
     dirs = {s: args.out / s for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")
     progression_heatmap(dirs, args.out / "progression_heatmap.png")
+    time_to_threshold_curves(
+        {s["strategy"]: s for s in summaries}, args.out / "time_to_threshold.png"
+    )
     write_metadata(
         args.out / "metadata.json",
         experiment=name,
@@ -78,6 +107,7 @@ def main(name, pool, strategies, defaults, doc):
         scheduler={"window": sched.window, "timeout": sched.timeout, "threshold": sched.threshold},
         seeds=list(settings["seeds"]),
         budget_steps=settings["budget_steps"],
+        preset=settings["preset"],
         wall_s=time.perf_counter() - t0,
         wall_s_per_strategy={s["strategy"]: s["wall_s"] for s in summaries},
     )

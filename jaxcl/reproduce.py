@@ -22,9 +22,17 @@ from pathlib import Path
 
 from jaxcl.compare import comparison_markdown, run_strategies
 from jaxcl.curriculum import SchedulerConfig, order_tasks
-from jaxcl.figures import learning_curves, progression_heatmap, validation_scatter
+from jaxcl.figures import (
+    learned_scatter,
+    learning_curves,
+    progression_heatmap,
+    time_to_threshold_curves,
+    validation_scatter,
+)
 from jaxcl.metadata import write_metadata
 from jaxcl.tasks import load_suite
+from jaxcl.validation.learned import LearnedConfig, LearnedStopped
+from jaxcl.validation.report import METRIC_LABELS
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks, validate_suite
 
 
@@ -50,6 +58,14 @@ class ReproduceSize:
     """Episodes on a task before the scheduler advances regardless (the paper: 300)."""
     curriculum_eval_every: int = 20
     curriculum_eval_episodes: int = 3
+    curriculum_preset: str = "strong"
+    """MADDPG preset of the comparison (issue 14: the question needs a learner that learns)."""
+    learned_suite: str | None = "spread-curriculum"
+    """Suite of the learned-difficulty table (None: skip the stage)."""
+    learned_steps: int = 500
+    """Env steps of training per task and seed for the learned difficulty."""
+    learned_seeds: tuple[int, ...] = (0,)
+    learned_eval_episodes: int = 100
 
 
 QUICK = ReproduceSize(validation_episodes=5, pool_episodes=5, permutations=2000, bootstrap=1000)
@@ -64,6 +80,10 @@ FULL = ReproduceSize(
     curriculum_timeout=300,
     curriculum_eval_every=50,
     curriculum_eval_episodes=10,
+    learned_suite="spread-validation",
+    learned_steps=100_000,
+    learned_seeds=(0, 1, 2),
+    learned_eval_episodes=500,
 )
 #: ``jaxcl reproduce --size`` -> size.
 SIZES = {"quick": QUICK, "full": FULL}
@@ -122,6 +142,7 @@ def reproduce(
         "score curriculum pools": 1.0,
         "validate spread-validation": 0.5,
         "validate multiwalker-validation": 1.2,
+        **({f"learned difficulty {size.learned_suite}": 3.0} if size.learned_suite else {}),
         **{f"curriculum {p}": curriculum_weight for p in size.curriculum_pools},
         "figures": 0.2,
     }
@@ -162,6 +183,32 @@ def reproduce(
         tables[family] = res[family]
         stages.finish()
 
+    learned = None
+    if size.learned_suite:
+        stages.start(f"learned difficulty {size.learned_suite}")
+        protocol = LearnedConfig(
+            budget_steps=size.learned_steps,
+            seeds=size.learned_seeds,
+            eval_episodes=size.learned_eval_episodes,
+            progress=progress,
+        )
+        try:
+            res = validate_suite(
+                size.learned_suite,
+                size.validation_episodes,
+                seed,
+                out / "learned",
+                difficulty="learned",
+                learned=protocol,
+                progress=progress,
+                n_permutations=size.permutations,
+                n_boot=size.bootstrap,
+            )
+        except LearnedStopped as stop:
+            raise Stopped(stop.args[0]) from None
+        learned = res["spread"]
+        stages.finish()
+
     comparisons = {}
     for pool in size.curriculum_pools:
         stages.start(f"curriculum {pool}")
@@ -175,6 +222,7 @@ def reproduce(
             eval_episodes=size.curriculum_eval_episodes,
             score_episodes=size.pool_episodes,
             scheduler=SchedulerConfig(timeout=size.curriculum_timeout),
+            preset=size.curriculum_preset,
             backend=backend,
         )
         stopped = [c for c in comparisons[pool] if not c.get("complete", True)]
@@ -187,10 +235,15 @@ def reproduce(
     validation_scatter(
         [out / "table1" / f / "validation.json" for f in VALIDATION], figs / "validation.png"
     )
-    for pool in comparisons:
+    if learned is not None:
+        learned_scatter(out / "learned" / "validation.json", figs / "learned_difficulty.png")
+    for pool, summaries in comparisons.items():
         dirs = {s: out / "curriculum" / pool / s for s in STRATEGY_ORDER}
         learning_curves(dirs, figs / f"{pool}_learning_curves.png")
         progression_heatmap(dirs, figs / f"{pool}_progression_heatmap.png")
+        time_to_threshold_curves(
+            {s["strategy"]: s for s in summaries}, figs / f"{pool}_time_to_threshold.png"
+        )
     stages.finish()
 
     wall = time.perf_counter() - t_start
@@ -203,7 +256,9 @@ def reproduce(
         wall_s=wall,
     )
     report = out / "report.md"
-    report.write_text(_report(size, seed, pool_rows, tables, comparisons, wall, backend))
+    report.write_text(
+        _report(size, seed, pool_rows, tables, comparisons, wall, backend, learned=learned)
+    )
     print(f"done in {wall:.0f} s; report: {report}")
     return report
 
@@ -259,7 +314,44 @@ def _pools_section(pool_rows: dict) -> list[str]:
     return lines
 
 
-def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> str:
+def _learned_section(size, learned) -> list[str]:
+    """Table I with learned difficulty: does C (or N, or the random-policy difficulty) predict
+    how much of the gap the strong preset closes in a fixed budget?"""
+    if learned is None:
+        return []
+    rows = {r["metric"]: r for r in learned["rows"]}
+    p = learned["learned"]
+    lines = [
+        "## Does complexity predict learned difficulty?",
+        "",
+        f"Learned difficulty = 1 − gap closed by the {p['preset']} preset after "
+        f"{p['budget_steps']} env steps per task (seeds {p['seeds']}, final policy over "
+        f"{p['eval_episodes']} episodes against the ceilings on the same spawns), "
+        f"{learned['suite']}, {len(learned['tasks'])} tasks"
+        + (f"; excluded (no gap to close): {', '.join(p['excluded'])}" if p["excluded"] else "")
+        + ".",
+        "",
+        "| predictor | ρ [95 % CI] | p |",
+        "|---|---|---|",
+    ]
+    for metric in ("combined", "entropy", "interference", "parameter", "random_difficulty"):
+        r = rows[metric]
+        lines.append(
+            f"| {METRIC_LABELS[metric]} | {_fmt(r['rho'])} [{_fmt(r['ci95'][0])}, "
+            f"{_fmt(r['ci95'][1])}] | {_fmt(r['p_value'])} |"
+        )
+    lines += ["", "![learned difficulty](figures/learned_difficulty.png)", ""]
+    if size is QUICK:
+        lines += [
+            f"**Pipeline check, not a result:** {p['budget_steps']} env steps is below the "
+            "preset's learning_starts, so no update ran; `experiments/RESULTS.md` holds the "
+            "measured table.",
+            "",
+        ]
+    return lines
+
+
+def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax", learned=None) -> str:
     where = (
         "Simple Spread on the JAX env (scoring and MADDPG training jitted), MultiWalker on "
         "PettingZoo"
@@ -323,6 +415,7 @@ def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax") -> 
             ]
     lines += _pools_section(pool_rows)
     lines += ["", "![validation](figures/validation.png)", ""]
+    lines += _learned_section(size, learned)
     lines += ["## Curriculum comparison (Tables II–III)", ""]
     if not comparisons:
         lines += ["Not run at this size.", ""]

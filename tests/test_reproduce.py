@@ -8,7 +8,8 @@ from jaxcl.reproduce import ReproduceSize, reproduce, tied_groups
 
 
 def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
-    report = reproduce(tmp_path / "r", ReproduceSize(1, 1, 100, 50, curriculum_pools=()), seed=0)
+    size = ReproduceSize(1, 1, 100, 50, curriculum_pools=(), learned_suite=None)
+    report = reproduce(tmp_path / "r", size, seed=0)
     text = report.read_text()
     out = report.parent
     for family in ("spread", "multiwalker"):
@@ -49,12 +50,23 @@ def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
         curriculum_timeout=2,
         curriculum_eval_every=3,
         curriculum_eval_episodes=1,
+        learned_steps=100,
+        learned_eval_episodes=100,
     )
     report = reproduce(tmp_path / "r", size, seed=0)
     text = report.read_text()
     for strategy in ("complexity", "parameter", "random", "reverse", "target"):
         assert f"| {strategy} |" in text
-    assert (report.parent / "figures" / "spread-curriculum_learning_curves.png").exists()
+    figs = report.parent / "figures"
+    assert (figs / "spread-curriculum_learning_curves.png").exists()
+    assert (figs / "spread-curriculum_time_to_threshold.png").exists()
+    # The learned-difficulty stage: its table (five predictors) and figure.
+    learned = json.loads((report.parent / "learned" / "validation.json").read_text())
+    assert learned["difficulty"] == "learned" and learned["learned"]["budget_steps"] == 100
+    assert "## Does complexity predict learned difficulty?" in text
+    assert "| random-policy difficulty (−random return) |" in text
+    assert (figs / "learned_difficulty.png").exists()
+    assert "gap closed" in text  # the comparison's final evaluation column
 
 
 def test_a_stopped_curriculum_stage_writes_no_report_and_exits_143(tmp_path, monkeypatch):
