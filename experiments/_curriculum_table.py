@@ -55,6 +55,7 @@ def main(name, pool, strategies, defaults, doc):
     )
     ap.add_argument("--checkpoint-every", type=int, default=100, help="training episodes")
     ap.add_argument("--final-episodes", type=int, default=200, help="final target evaluation")
+    ap.add_argument("--max-to-keep", type=int, default=3, help="checkpoints kept per strategy")
     ap.add_argument("--resume", action="store_true", help="continue every strategy's runs")
     args = ap.parse_args()
     settings = dict(
@@ -67,6 +68,7 @@ def main(name, pool, strategies, defaults, doc):
         preset=args.preset,
         checkpoint_every=args.checkpoint_every,
         final_episodes=args.final_episodes,
+        max_to_keep=args.max_to_keep,
         resume=args.resume,
     )
     if args.smoke:

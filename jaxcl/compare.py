@@ -90,6 +90,8 @@ class ComparisonConfig:
     """MADDPGConfig overrides, identical for every strategy."""
     checkpoint_every: int = 100
     """Checkpoint every this many episodes per run."""
+    max_to_keep: int = 3
+    """Checkpoints kept per run (a 10-seed group on a 1e6 buffer is ≈ 5 GB per checkpoint)."""
     final_episodes: int = 200
     """Spread: each seed's final policy on this many target episodes against the four ceilings
     (``gap_closed`` per seed and over seeds; ``seed<s>/final_evaluation.json``); 0 = skip."""
@@ -250,6 +252,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
             eval_episodes=cfg.eval_episodes,
             eval_pool=True,
             checkpoint_every=cfg.checkpoint_every,
+            max_to_keep=cfg.max_to_keep,
             out=cfg.out / f"seed{seed}",
             maddpg=cfg.maddpg,
             preset=cfg.preset,

@@ -142,6 +142,7 @@ def reproduce(
         "score curriculum pools": 1.0,
         "validate spread-validation": 0.5,
         "validate multiwalker-validation": 1.2,
+        "validate spread-validation, policy assignment": 0.5,
         **({f"learned difficulty {size.learned_suite}": 3.0} if size.learned_suite else {}),
         **{f"curriculum {p}": curriculum_weight for p in size.curriculum_pools},
         "figures": 0.2,
@@ -182,6 +183,21 @@ def reproduce(
         )
         tables[family] = res[family]
         stages.finish()
+
+    # Policy-conditioned complexity (beyond the paper): H, I, O, C on the assignment
+    # controller's trajectories instead of the random policy's; the difficulty stays random.
+    stages.start("validate spread-validation, policy assignment")
+    conditioned = validate_suite(
+        VALIDATION["spread"],
+        size.validation_episodes,
+        seed,
+        out / "table1_assignment",
+        progress=progress,
+        n_permutations=size.permutations,
+        n_boot=size.bootstrap,
+        policy="assignment",
+    )["spread"]
+    stages.finish()
 
     learned = None
     if size.learned_suite:
@@ -257,7 +273,17 @@ def reproduce(
     )
     report = out / "report.md"
     report.write_text(
-        _report(size, seed, pool_rows, tables, comparisons, wall, backend, learned=learned)
+        _report(
+            size,
+            seed,
+            pool_rows,
+            tables,
+            comparisons,
+            wall,
+            backend,
+            learned=learned,
+            conditioned=conditioned,
+        )
     )
     print(f"done in {wall:.0f} s; report: {report}")
     return report
@@ -351,7 +377,41 @@ def _learned_section(size, learned) -> list[str]:
     return lines
 
 
-def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax", learned=None) -> str:
+def _conditioned_section(random_res, conditioned) -> list[str]:
+    """Table I's spread rows with H, I, O, C on the assignment controller's trajectories."""
+    if conditioned is None:
+        return []
+    rand = {r["metric"]: r for r in random_res["rows"]}
+    cond = {r["metric"]: r for r in conditioned["rows"]}
+    lines = [
+        "### Policy-conditioned complexity (spread, beyond the paper)",
+        "",
+        "The same difficulty (random-policy return), with H, I, O and C computed on the "
+        "trajectories of the optimal-assignment controller instead of the random policy's "
+        "([md](table1_assignment/validation.md)).",
+        "",
+        "| metric | ρ, random trajectories | ρ, assignment trajectories |",
+        "|---|---|---|",
+    ]
+    for metric in ("combined", "entropy", "interference", "parameter"):
+        lines.append(
+            f"| {METRIC_LABELS[metric]} | {_fmt(rand[metric]['rho'])} | "
+            f"{_fmt(cond[metric]['rho'])} |"
+        )
+    return [*lines, ""]
+
+
+def _report(
+    size,
+    seed,
+    pool_rows,
+    tables,
+    comparisons,
+    wall,
+    backend="jax",
+    learned=None,
+    conditioned=None,
+) -> str:
     where = (
         "Simple Spread on the JAX env (scoring and MADDPG training jitted), MultiWalker on "
         "PettingZoo"
@@ -415,6 +475,8 @@ def _report(size, seed, pool_rows, tables, comparisons, wall, backend="jax", lea
             ]
     lines += _pools_section(pool_rows)
     lines += ["", "![validation](figures/validation.png)", ""]
+    if "spread" in tables:
+        lines += _conditioned_section(tables["spread"], conditioned)
     lines += _learned_section(size, learned)
     lines += ["## Curriculum comparison (Tables II–III)", ""]
     if not comparisons:

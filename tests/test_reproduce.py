@@ -30,6 +30,10 @@ def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
         line = next(ln for ln in text.splitlines() if ln.startswith(f"**{name}**"))
         assert line.rsplit(" → ", 1)[1].startswith(f"*target* {target} (")
     assert "Ties in C (multiwalker" in text  # C depends on the walker count only
+    # Policy-conditioned complexity: the spread suite re-scored on the assignment controller.
+    cond = json.loads((out / "table1_assignment" / "validation.json").read_text())
+    assert cond["policy"] == "assignment" and len(cond["tasks"]) == 15
+    assert "| combined C |" in text and "assignment trajectories" in text
 
 
 def test_tied_groups():
