@@ -1,0 +1,101 @@
+"""Does complexity predict how hard a task is to *learn*? (issue 14, points 1–2)
+
+Trains the strong preset on every task of a suite for the same env-step budget (a task's seeds in
+one jitted program), takes learned difficulty = 1 − gap closed by the final policies, and ranks it
+against C, H, I, the agent count and the random-policy difficulty — once with the metric on
+random-policy trajectories (the paper's C) and once on the assignment controller's
+(policy-conditioned C). The training is resumable: rerun the same command after an interruption
+and it continues where it stopped (``--work``/learned/<task>/ holds the runs and checkpoints).
+
+    python experiments/learned_difficulty.py [--suite spread-validation] [--budget-steps 100000] \
+        [--seeds 0,1,2] [--episodes 100] [--work runs/learned_validation] [--smoke]
+
+Writes ``results/learned_difficulty/<suite>/``: ``random/`` and ``assignment/`` (each
+``validation.{json,md,png}``, the second with H, I, O, C on assignment trajectories),
+``learned_difficulty.png`` (learned difficulty vs C / N / random difficulty), ``tasks/<task>.json``
+(each task's learned record: per-seed gap closed, ceilings, wall) and ``metadata.json``.
+"""
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+from jaxcl.figures import learned_scatter
+from jaxcl.metadata import write_metadata
+from jaxcl.validation.learned import LearnedConfig
+from jaxcl.validation.runner import validate_suite
+
+RESULTS = Path(__file__).parent / "results" / "learned_difficulty"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="spread-validation")
+    ap.add_argument("--budget-steps", type=int, default=100_000)
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--episodes", type=int, default=100, help="random-policy episodes (C)")
+    ap.add_argument("--eval-episodes", type=int, default=500)
+    ap.add_argument("--work", type=Path, default=Path("runs/learned_validation"))
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--smoke", action="store_true", help="500 steps, one seed, 100 episodes")
+    args = ap.parse_args()
+    if args.smoke:
+        args.budget_steps, args.seeds, args.eval_episodes = 500, "0", 100
+    protocol = LearnedConfig(
+        budget_steps=args.budget_steps,
+        seeds=tuple(int(s) for s in args.seeds.split(",")),
+        eval_episodes=args.eval_episodes,
+    )
+    out = args.out or RESULTS / Path(args.suite).stem
+    t0 = time.perf_counter()
+    results = {}
+    # The learned runs live in --work; the assignment table reuses them (every learned.json
+    # matches the protocol), so only its scoring runs.
+    for policy in ("random", "assignment"):
+        work = args.work if policy == "random" else args.work / "assignment"
+        if policy == "assignment":
+            work.mkdir(parents=True, exist_ok=True)
+            link = work / "learned"
+            if not link.exists():
+                link.symlink_to((args.work / "learned").resolve())
+        res = validate_suite(
+            args.suite,
+            args.episodes,
+            0,
+            work,
+            difficulty="learned",
+            learned=protocol,
+            policy=policy,
+        )["spread"]
+        (out / policy).mkdir(parents=True, exist_ok=True)
+        for name in ("validation.json", "validation.md", "validation.png"):
+            shutil.copy(work / name, out / policy / name)
+        results[policy] = res
+    learned_scatter(out / "random" / "validation.json", out / "learned_difficulty.png")
+    (out / "tasks").mkdir(exist_ok=True)
+    for rec in sorted((args.work / "learned").glob("*/learned.json")):
+        shutil.copy(rec, out / "tasks" / f"{rec.parent.name}.json")
+    write_metadata(
+        out / "metadata.json",
+        experiment="learned_difficulty",
+        suite=args.suite,
+        budget_steps=protocol.budget_steps,
+        seeds=list(protocol.seeds),
+        preset=protocol.preset,
+        eval_episodes=protocol.eval_episodes,
+        random_episodes=args.episodes,
+        train_wall_s=results["random"]["learned"]["train_wall_s"],
+        wall_s=time.perf_counter() - t0,
+    )
+    for policy, res in results.items():
+        rows = ", ".join(
+            f"{r['metric']} {r['rho']:.3f}" for r in res["rows"] if r["rho"] is not None
+        )
+        print(f"{policy} trajectories: {rows}")
+    print(json.dumps(results["random"]["learned"]["excluded"]))
+
+
+if __name__ == "__main__":
+    main()
