@@ -71,8 +71,14 @@ def test_score_suite_json_is_sorted_and_complete(tiny_suite, capsys):
             "combined",
             "random_return",
             "random_success",
+            "policy_return",
+            "policy_success",
         }
         assert set(t["entropy"]) == {"mean", "std"}
+        # The scored policy is the random one (the default): its own fields are the random's.
+        assert t["policy_return"] == t["random_return"]
+        assert t["policy_success"] == t["random_success"]
+    assert out["policy"] == "random"
     # One agent: no pairs, so H = I = O = 0 exactly.
     one = next(t for t in tasks if t["name"] == "one")
     assert one["combined"]["mean"] == 0.0
