@@ -310,13 +310,13 @@ def test_policy_errors_are_one_line(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    """A tiny trained run on the 2/2 task (JAX backend, 4 episodes): n_max = l_max = 2."""
+    """A tiny trained run on the 2/2 task (host loop, 4 episodes): n_max = l_max = 2."""
     from jaxcl.training import train
 
     from .training.helpers import tiny_config
 
     out = tmp_path_factory.mktemp("policy") / "run"
-    train(tiny_config(out, episodes=4, eval_every=0, checkpoint_every=2, backend="jax"))
+    train(tiny_config(out, episodes=4, eval_every=0, checkpoint_every=2))
     return out
 
 

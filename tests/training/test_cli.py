@@ -16,24 +16,18 @@ def _error_line(capsys):
     return err[0]
 
 
-def test_train_runs_and_prints_a_summary(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert main(tiny_cli_args(out, "--episodes", "2", "--eval-every", "0")) == 0
-    text = capsys.readouterr().out
-    assert "tiny-n2-m2: 2 episodes, 20 env steps" in text and "eval after 2 episodes" in text
-    assert (out / "metrics.jsonl").is_file() and (out / "checkpoints" / "2").is_dir()
-    assert "final policy" not in text and not (out / "final_evaluation.json").exists()
-
-
-def test_train_reports_the_final_policys_gap_closed(tmp_path, capsys):
+def test_train_runs_and_prints_a_summary_with_the_final_policys_gap_closed(tmp_path, capsys):
     import json
+
+    from jaxcl.evaluation import final_evaluation
 
     out = tmp_path / "run"
     args = tiny_cli_args(out, "--episodes", "2", "--eval-every", "0")
-    i = args.index("--final-episodes")
-    args[i + 1] = "64"
+    args[args.index("--final-episodes") + 1] = "64"  # the helper's 0 skips it (other tests)
     assert main(args) == 0
     text = capsys.readouterr().out
+    assert "tiny-n2-m2: 2 episodes, 20 env steps" in text and "eval after 2 episodes" in text
+    assert (out / "metrics.jsonl").is_file() and (out / "checkpoints" / "2").is_dir()
     row = json.loads((out / "final_evaluation.json").read_text())
     assert row["episodes"] == 64 and row["task"] == "tiny-n2-m2" and row["run"] == "run"
     for key in ("return_mean", "return_se", "success_rate", "landmark_distance"):
@@ -42,6 +36,7 @@ def test_train_reports_the_final_policys_gap_closed(tmp_path, capsys):
     gap = (row["return_mean"] - ref["random"]) / (ref["assignment"] - ref["random"])
     assert row["gap_closed"] == pytest.approx(gap)
     assert f"gap closed {row['gap_closed']:.2f}" in text and "final policy:" in text
+    assert final_evaluation(out, 0) is None  # --final-episodes 0: nothing evaluated
 
 
 @pytest.mark.parametrize(
