@@ -213,10 +213,12 @@ class Validate:
 @dataclasses.dataclass(frozen=True)
 class Reproduce:
     """Run the whole pipeline — score the curriculum pools, validate the metric on both
-    validation suites, compare curriculum strategies with MADDPG, draw the figures — and write
-    DIR/report.md. --size quick (the default): small but real sizes, a pipeline check (a few
-    minutes on 2 CPU cores, jax backend); --size full: the paper-size protocol (50 episodes per
-    task, both pools, 3 seeds, 60k env steps per run, timeout 300: many hours on a CPU). Backend
+    validation suites (spread also on assignment-controller trajectories), a learned-difficulty
+    table, compare curriculum strategies with MADDPG (strong preset), draw the figures — and
+    write DIR/report.md. --size quick (the default): small but real sizes, a pipeline check (a
+    few minutes on 2 CPU cores, jax backend); --size full: 50 episodes per task, learned
+    difficulty on spread-validation at 100k env steps x 3 seeds, both pools, 3 seeds, 60k env
+    steps per run, timeout 300 (a day or more on a CPU). Backend
     jax: spread scoring and MADDPG training on the JAX Simple Spread (MultiWalker always on
     PettingZoo); pettingzoo: everything on the real PettingZoo envs.
 

@@ -123,7 +123,8 @@ def reproduce(
 
     Args:
         out_dir: output directory (created; must be writable).
-        size: :data:`QUICK` (≈ 1 minute on 2 CPU cores, jax backend) or :data:`FULL` (hours).
+        size: :data:`QUICK` (a few minutes on 2 CPU cores, jax backend) or :data:`FULL` (a
+            day or more on a CPU).
         seed: seed of every rollout and statistic.
         backend: ``jax`` (spread scoring and training on the JAX env; MultiWalker always on
             PettingZoo) or ``pettingzoo`` (everything on the PettingZoo envs).
