@@ -17,6 +17,7 @@ Writes ``results/learned_difficulty/<suite>/``: ``random/`` and ``assignment/`` 
 """
 
 import argparse
+import dataclasses
 import json
 import shutil
 import time
@@ -24,7 +25,8 @@ from pathlib import Path
 
 from jaxcl.figures import learned_scatter
 from jaxcl.metadata import write_metadata
-from jaxcl.validation.learned import LearnedConfig
+from jaxcl.tasks import load_suite
+from jaxcl.validation.learned import LearnedConfig, no_gap_reason, reference_rows
 from jaxcl.validation.runner import validate_suite
 
 RESULTS = Path(__file__).parent / "results" / "learned_difficulty"
@@ -40,6 +42,11 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("runs/learned_validation"))
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--smoke", action="store_true", help="500 steps, one seed, 100 episodes")
+    ap.add_argument(
+        "--partial",
+        action="store_true",
+        help="tables over the tasks already evaluated in --work only (nothing is trained)",
+    )
     args = ap.parse_args()
     if args.smoke:
         args.budget_steps, args.seeds, args.eval_episodes = 500, "0", 100
@@ -50,6 +57,16 @@ def main() -> None:
     )
     out = args.out or RESULTS / Path(args.suite).stem
     t0 = time.perf_counter()
+    suite = args.suite
+    missing = []
+    if args.partial:
+        full = load_suite(args.suite)
+        done = {p.parent.name for p in (args.work / "learned").glob("*/learned.json")}
+        refs = reference_rows(full.tasks, protocol)  # one padded pool per ceiling
+        excluded = {t.name for t in full.tasks if no_gap_reason(refs[t.name])}
+        keep = tuple(t for t in full.tasks if t.name in done or t.name in excluded)
+        missing = [t.name for t in full.tasks if t not in keep]
+        suite = dataclasses.replace(full, tasks=keep)
     results = {}
     # The learned runs live in --work; the assignment table reuses them (every learned.json
     # matches the protocol), so only its scoring runs.
@@ -61,7 +78,7 @@ def main() -> None:
             if not link.exists():
                 link.symlink_to((args.work / "learned").resolve())
         res = validate_suite(
-            args.suite,
+            suite,
             args.episodes,
             0,
             work,
@@ -87,6 +104,8 @@ def main() -> None:
         eval_episodes=protocol.eval_episodes,
         random_episodes=args.episodes,
         train_wall_s=results["random"]["learned"]["train_wall_s"],
+        partial=bool(args.partial),
+        tasks_not_yet_trained=missing,
         wall_s=time.perf_counter() - t0,
     )
     for policy, res in results.items():
