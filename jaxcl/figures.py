@@ -381,10 +381,10 @@ def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
     """
     fig = _figure(width=6.8, height=4.2)
     ax = fig.add_subplot()
-    refs = None
+    refs, task = None, None
     for label, src in results.items():
         res = json.loads(Path(src).read_text())
-        refs = res["references"]
+        refs, task = res["references"], res.get("task", task)
         lo_r, hi_r = refs["random"]["return_mean"], refs["assignment"]["return_mean"]
         curves = [
             {p["env_steps"]: (p["return_mean"] - lo_r) / (hi_r - lo_r) for p in c}
@@ -404,7 +404,8 @@ def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
     ax.axhline(1.0, color="black", lw=0.8)
     ax.set_xlabel("env steps")
     ax.set_ylabel("gap closed (0 = random, 1 = assignment)")
-    ax.set_title("in-training evaluations (20 episodes each)", fontsize=10)
+    where = f"{task}: " if task else ""
+    ax.set_title(f"{where}in-training evaluations (20 episodes each)", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, path)
