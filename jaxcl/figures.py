@@ -400,7 +400,8 @@ def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
         for name, style in (("greedy", ":"), ("braking", "--")):
             v = (refs[name]["return_mean"] - lo_r) / (hi_r - lo_r)
             ax.axhline(v, ls=style, color="grey", lw=1)
-            ax.annotate(name, (0, v), xytext=(2, 2), textcoords="offset points", fontsize=7)
+            ax.annotate(name, (0.01, v), xycoords=ax.get_yaxis_transform(), xytext=(0, 2),
+                        textcoords="offset points", fontsize=7, color="grey")  # fmt: skip
     ax.axhline(1.0, color="black", lw=0.8)
     ax.set_xlabel("env steps")
     ax.set_ylabel("gap closed (0 = random, 1 = assignment)")
