@@ -110,3 +110,14 @@ def test_a_seed_folder_of_a_group_gets_its_own_seeds_actors(tmp_path, monkeypatc
         got = load_policy(Path("g") / f"seed{seed}").actor_params
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(actors), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b[s]))
+
+
+def test_final_evaluation_skips_multiwalker_and_zero_episodes(tmp_path):
+    from jaxcl.evaluation import final_evaluation
+    from jaxcl.training.run_dir import write_config
+
+    cfg = TrainConfig(tasks=("multiwalker-n3-t200",), episodes=1, out=tmp_path)
+    write_config(tmp_path, cfg)
+    # No ceilings for MultiWalker: nothing evaluated, nothing written, no checkpoint needed.
+    assert final_evaluation(tmp_path, 100) is None
+    assert not (tmp_path / "final_evaluation.json").exists()
