@@ -181,7 +181,10 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     config = TrainConfig(**{k: v for k, v in saved.items() if k in names})
     run = config.resolve()
     if run.family != "spread":
-        raise ValueError(f"{run_dir}: evaluate runs spread tasks only, this run is {run.family}")
+        raise ValueError(
+            f"{run_dir}: a run's policy is evaluated and scored on the JAX Simple Spread only; "
+            f"this run is {run.family}"
+        )
     ckpt = run_dir / "checkpoints"
     if not ckpt.is_dir() and (run_dir.parent / "checkpoints").is_dir():
         ckpt = run_dir.parent / "checkpoints"  # a seed of a JAX-path comparison group
