@@ -150,8 +150,9 @@ class Validate:
     """Empirical difficulty: negated mean per-agent random return, 1 - random success rate, or
     learned = 1 - gap closed by the strong preset trained --budget-steps per task (spread only;
     runs in OUT/learned/<task>/, a rerun resumes them)."""
-    budget_steps: int = 200_000
-    """With --difficulty learned: env steps of training per task and seed."""
+    budget_steps: int = 100_000
+    """With --difficulty learned: env steps of training per task and seed (100k: the measured
+    table's budget, where 1/1 is solved and 3/3 half-way)."""
     seeds: str = "0,1,2"
     """With --difficulty learned: training seeds, comma-separated (one program per task)."""
     preset: Literal["paper", "strong"] = "strong"
