@@ -17,6 +17,7 @@ BUILTINS = (
     "multiwalker-curriculum",
     "multiwalker-validation",
     "spread-curriculum",
+    "spread-curriculum-hard",
     "spread-validation",
 )
 
