@@ -68,27 +68,22 @@ def main() -> None:
         missing = [t.name for t in full.tasks if t not in keep]
         suite = dataclasses.replace(full, tasks=keep)
     results = {}
-    # The learned runs live in --work; the assignment table reuses them (every learned.json
-    # matches the protocol), so only its scoring runs.
+    # Both tables run in --work, one after the other: the second finds every task's
+    # learned.json there (same protocol) and only scores; each table is copied out before the
+    # next one rewrites validation.*.
     for policy in ("random", "assignment"):
-        work = args.work if policy == "random" else args.work / "assignment"
-        if policy == "assignment":
-            work.mkdir(parents=True, exist_ok=True)
-            link = work / "learned"
-            if not link.exists():
-                link.symlink_to((args.work / "learned").resolve())
         res = validate_suite(
             suite,
             args.episodes,
             0,
-            work,
+            args.work,
             difficulty="learned",
             learned=protocol,
             policy=policy,
         )["spread"]
         (out / policy).mkdir(parents=True, exist_ok=True)
         for name in ("validation.json", "validation.md", "validation.png"):
-            shutil.copy(work / name, out / policy / name)
+            shutil.copy(args.work / name, out / policy / name)
         results[policy] = res
     learned_scatter(out / "random" / "validation.json", out / "learned_difficulty.png")
     (out / "tasks").mkdir(exist_ok=True)

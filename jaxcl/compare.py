@@ -47,10 +47,10 @@ from typing import Any
 from jaxcl.compare_report import budget_warning, comparison_markdown, comparison_text, seed_progress
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
-from jaxcl.evaluation import final_evaluation
+from jaxcl.evaluation import FINAL_EVAL_SEED, ceiling_rows, final_evaluation
 from jaxcl.intervals import mean_ci, rate_ci
 from jaxcl.target_outcomes import paired_comparisons, seed_outcomes, strategy_outcomes
-from jaxcl.tasks import load_suite
+from jaxcl.tasks import SpreadTask, load_suite
 from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
 from jaxcl.training.lock import FolderLock
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
@@ -280,6 +280,13 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
     if stopped is not None:
         return {"complete": False, "stopped": stopped, "out": str(cfg.out)}
     per_seed = []
+    target = suite.tasks[-1]
+    # One set of ceilings for every seed's final evaluation (same target, episodes and seed).
+    ceilings = (
+        ceiling_rows(target, cfg.final_episodes, FINAL_EVAL_SEED)
+        if cfg.final_episodes and isinstance(target, SpreadTask)
+        else None
+    )
     for seed, c, res in zip(cfg.seeds, configs, results, strict=True):
         row = summarize_run(
             c.out / "metrics.jsonl",
@@ -294,7 +301,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
             stopped=res.get("stopped"),
             update_fraction=res.get("update_fraction"),
         )
-        final = final_evaluation(c.out, cfg.final_episodes)
+        final = final_evaluation(c.out, cfg.final_episodes, references=ceilings)
         row["final_evaluation"] = final
         row["gap_closed"] = None if final is None else final["gap_closed"]
         per_seed.append(row)

@@ -161,6 +161,28 @@ class RunPolicy(NamedTuple):
     verified: bool  # the step matched its sha256 manifest (False: it had none)
 
 
+def read_run_config(run_dir: Path) -> tuple[dict[str, Any], TrainConfig]:
+    """A run folder's ``config.json``: the saved record and the :class:`TrainConfig` in it.
+
+    Raises:
+        ValueError: the folder has no ``config.json`` (not a jaxcl training run folder).
+    """
+    cfg_path = Path(run_dir) / "config.json"
+    if not cfg_path.is_file():
+        raise ValueError(f"{run_dir}: no config.json (not a jaxcl training run folder)")
+    saved = json.loads(cfg_path.read_text())
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return saved, TrainConfig(**{k: v for k, v in saved.items() if k in names})
+
+
+def ceiling_rows(task: SpreadTask, episodes: int, seed: int) -> dict[str, list[dict]]:
+    """``{policy: [summary]}`` of the four ceilings (:data:`CEILINGS`) on ``task``'s episodes
+    of ``seed``: the ``references`` of :func:`evaluate` and :func:`evaluate_actor`."""
+    from jaxcl.envs.reference import evaluate_reference
+
+    return {name: evaluate_reference([task], name, episodes, seed) for name in CEILINGS}
+
+
 def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     """The actors of a training run's checkpoint (newest, or ``step``), for evaluation.
 
@@ -173,12 +195,7 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
             MultiWalker run (evaluation runs on the JAX Simple Spread only).
     """
     run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.is_file():
-        raise ValueError(f"{run_dir}: no config.json (not a jaxcl training run folder)")
-    saved = json.loads(cfg_path.read_text())
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    config = TrainConfig(**{k: v for k, v in saved.items() if k in names})
+    saved, config = read_run_config(run_dir)
     run = config.resolve()
     if run.family != "spread":
         raise ValueError(
@@ -268,6 +285,7 @@ def evaluate(
     seed: int = 0,
     step: int | None = None,
     suite: str | None = None,
+    references: dict[str, list[dict]] | None = None,
 ) -> dict[str, Any]:
     """What ``jaxcl evaluate`` reports: a run's deterministic policy, or a reference policy.
 
@@ -280,11 +298,14 @@ def evaluate(
         "landmark_distance", "collisions_per_episode", "gap_closed", "references": {name:
         return_mean}}`` plus, for a run, ``"run"``, ``"step"`` and ``"verified"``.
 
+    Args:
+        references: :func:`ceiling_rows` of the same task, ``episodes`` and ``seed``, when the
+            caller already has them (a comparison's seeds share one set); None = evaluate them.
+
     Raises:
         ValueError: neither or both of ``run_dir``/``policy``, an unknown task or policy, a task
             that does not fit the run's slots, or anything :func:`load_policy` refuses.
     """
-    from jaxcl.envs.reference import evaluate_reference
     from jaxcl.tasks import get_task
 
     if (run_dir is None) == (policy is None):
@@ -301,7 +322,7 @@ def evaluate(
     spec = get_task(task, suite)
     if not isinstance(spec, SpreadTask):
         raise ValueError(f"--task: {task!r} is not a Simple Spread task (evaluate runs spread)")
-    refs = {name: evaluate_reference([spec], name, episodes, seed) for name in CEILINGS}
+    refs = references if references is not None else ceiling_rows(spec, episodes, seed)
     if loaded is not None:
         if spec.n_agents > loaded.maddpg.n_max or spec.n_landmarks > loaded.l_max:
             raise ValueError(
@@ -339,23 +360,28 @@ FINAL_EVAL_SEED = 10_000
 
 
 def final_evaluation(
-    run_dir: str | Path, episodes: int, seed: int = FINAL_EVAL_SEED
+    run_dir: str | Path,
+    episodes: int,
+    seed: int = FINAL_EVAL_SEED,
+    references: dict[str, list[dict]] | None = None,
 ) -> dict[str, Any] | None:
     """The final policy of a finished run against the four ceilings, as training and curriculum
     summaries report it (the fields of :func:`evaluate`, ``gap_closed`` included), also written
     to ``run_dir/final_evaluation.json``.
+
+    Args:
+        references: :func:`ceiling_rows` of the run's target on these episodes (shared by the
+            seeds of a comparison); None = evaluate them here.
 
     Returns:
         The :func:`evaluate` row, or None for a run that is not Simple Spread (MultiWalker has no
         reference ceilings) or when ``episodes`` is 0.
     """
     run_dir = Path(run_dir)
-    saved = json.loads((run_dir / "config.json").read_text())
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    config = TrainConfig(**{k: v for k, v in saved.items() if k in names})
+    _, config = read_run_config(run_dir)
     if episodes <= 0 or config.resolve().family != "spread":
         return None
-    row = evaluate(run_dir, episodes=int(episodes), seed=int(seed))
+    row = evaluate(run_dir, episodes=int(episodes), seed=int(seed), references=references)
     row["run"] = run_dir.name  # the folder's own name: no machine path in a result file
     tmp = run_dir / "final_evaluation.json.tmp"
     tmp.write_text(json.dumps(row, indent=1) + "\n")

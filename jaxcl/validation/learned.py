@@ -34,6 +34,22 @@ import numpy as np
 MATCHED = ("budget_steps", "seeds", "preset", "eval_episodes", "eval_seed", "buffer_size")
 
 
+#: Per-task learned-difficulty fields the validation table keeps beside its difficulty.
+RECORD_KEYS = ("gap_closed_mean", "gap_closed_se", "success_mean", "per_seed", "references")
+
+
+def check_learnable(tasks: Sequence[Any]) -> None:
+    """ValueError naming the tasks that have no reference ceilings (not Simple Spread)."""
+    from jaxcl.tasks import SpreadTask
+
+    bad = [t.name for t in tasks if not isinstance(t, SpreadTask)]
+    if bad:
+        raise ValueError(
+            f"--difficulty learned: needs the reference ceilings of Simple Spread; {bad} are not "
+            "spread tasks (MultiWalker has no assignment controller to measure a gap against)"
+        )
+
+
 class LearnedStopped(Exception):
     """A signal stopped the learned-difficulty run; every trained seed was checkpointed.
 
@@ -125,15 +141,8 @@ def learned_difficulty(
             settings (the field is named), or anything training refuses.
         LearnedStopped: SIGTERM/SIGINT stopped training (checkpointed; rerun to continue).
     """
-    from jaxcl.tasks import SpreadTask
-
     out_dir = Path(out_dir)
-    bad = [t.name for t in tasks if not isinstance(t, SpreadTask)]
-    if bad:
-        raise ValueError(
-            f"--difficulty learned: needs the reference ceilings of Simple Spread; {bad} are not "
-            "spread tasks (MultiWalker has no assignment controller to measure a gap against)"
-        )
+    check_learnable(tasks)
     refs = reference_rows(tasks, config)
     records = []
     for k, task in enumerate(tasks):

@@ -50,8 +50,6 @@ LEARNED_EXTRA_ROW = "random_difficulty"
 TABLE_DIFFICULTIES = ("return", "success", "learned")
 
 _COMPONENT_KEYS = ("entropy", "interference", "goal_overlap")
-#: Per-task learned-difficulty fields kept in a learned table's task rows.
-_LEARNED_KEYS = ("gap_closed_mean", "gap_closed_se", "success_mean", "per_seed", "references")
 _REQUIRED_RESULT_KEYS = ("suite", "family", "episodes", "seed", "rows", "heldout", "tasks")
 
 
@@ -195,8 +193,10 @@ def validate_table(
         for i in range(len(records))
     ]
     if learned:
+        from jaxcl.validation.learned import RECORD_KEYS
+
         for row, rec in zip(tasks, records, strict=True):
-            row["learned"] = {k: rec[k] for k in _LEARNED_KEYS if k in rec}
+            row["learned"] = {k: rec[k] for k in RECORD_KEYS if k in rec}
     return {
         "difficulty": difficulty_key,
         "seed": seed,

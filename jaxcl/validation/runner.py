@@ -366,18 +366,14 @@ def validate_suite(
     out_dir = Path(out_dir)
     ensure_writable_dir(out_dir)
     if learned is not None:
-        # Fails before any rollout on a family without ceilings (MultiWalker).
-        bad = [t.name for t in suite.tasks if t.family != "spread"]
-        if bad:
-            raise ValueError(
-                f"--difficulty learned: needs the reference ceilings of Simple Spread; {bad} are "
-                "not spread tasks (MultiWalker has no assignment controller to measure a gap)"
-            )
+        from jaxcl.validation.learned import check_learnable
+
+        check_learnable(suite.tasks)  # before any rollout: MultiWalker has no ceilings
     records = score_tasks(
         suite.tasks, episodes, seed, backend=backend, progress=progress, policy=policy
     )
     if learned is not None:
-        from jaxcl.validation.learned import learned_difficulty
+        from jaxcl.validation.learned import RECORD_KEYS, learned_difficulty
 
         suite_ref = None if suite_arg is None else str(suite_arg)
         learned_recs = learned_difficulty(suite.tasks, learned, out_dir, suite=suite_ref)
@@ -387,7 +383,7 @@ def validate_suite(
             if rec["name"] in excluded:
                 continue
             rec["learned_difficulty"] = lrn["difficulty"]
-            rec.update({k: lrn[k] for k in (*_LEARNED_KEYS, "train_wall_s")})
+            rec.update({k: lrn[k] for k in (*RECORD_KEYS, "train_wall_s")})
             kept.append(rec)
         if excluded and len(kept) < 4:
             raise ValueError(
@@ -433,11 +429,6 @@ def validate_suite(
         write_validation_outputs(target, result)
         results[family] = result
     return results
-
-
-#: Learned-difficulty fields copied from :func:`~jaxcl.validation.learned.learned_difficulty`
-#: records into the task records (and the JSON's task rows).
-_LEARNED_KEYS = ("gap_closed_mean", "gap_closed_se", "success_mean", "per_seed", "references")
 
 
 def _learned_protocol(learned, records: Sequence[Mapping], excluded: Mapping[str, str]) -> dict:
