@@ -1,7 +1,16 @@
-"""Updates/s of the jitted MADDPG update (paper architecture), printed as one JSON line.
+"""Updates/s of the jitted MADDPG update against the machine's f32 matmul peak, one JSON line.
 
-Usage: python benchmarks/maddpg_update.py [--n-max 3] [--batch 64] [--blocks 7] [--block 100]
+Usage: python benchmarks/maddpg_update.py [--preset paper|strong] [--n-max 3] [--batch 64]
+       [--blocks 7] [--block 100] [--peak-n 1024]
        [--grid]   (``--grid``: N ∈ {3, 6} × batch ∈ {64, 1024}, one JSON line each)
+
+``--preset`` picks the update's settings (:mod:`jaxcl.maddpg.presets`: ``strong`` has twin
+critics with layer norm and delayed actors — both branches of the delay are computed every
+update, so the cost analysis counts what runs). The replay buffer is kept small whatever the
+preset: the update's cost does not depend on it. The peak is a jitted ``[n, n] @ [n, n]`` f32
+matmul (``--peak-n``), timed in blocks interleaved with the update's, so load from other
+processes hits both alike; ``share_of_peak`` = the update's GFLOP/s (XLA cost analysis × median
+rate) / the peak's median GFLOP/s.
 
 Spread shapes (``l_max = n_max``). Each timed block runs ``--block`` updates back to back on
 device-resident batches and blocks on the result; the median block rate is reported, for the
@@ -24,11 +33,28 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcl.maddpg import MADDPGConfig, ReplayBuffer, init_state, make_update
+from jaxcl.maddpg.presets import preset_overrides
 
 
-def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
+def make_matmul(n: int):
+    """A jitted f32 ``[n, n] @ [n, n]`` and its operands (2 n³ flops per call)."""
+    a = jax.device_put(np.random.default_rng(0).normal(size=(n, n)).astype(np.float32))
+    b = jax.device_put(np.random.default_rng(1).normal(size=(n, n)).astype(np.float32))
+    matmul = jax.jit(jnp.matmul)
+    jax.block_until_ready(matmul(a, b))
+    return matmul, a, b
+
+
+def bench(
+    n_max: int, batch: int, blocks: int, block: int, preset: str = "paper", peak_n: int = 1024
+) -> dict:
+    overrides = preset_overrides(preset)
+    overrides["buffer_size"] = max(1_000, 8 * batch)  # the update's cost does not depend on it
     cfg = MADDPGConfig.for_spread(
-        n_max=n_max, l_max=n_max, batch_size=batch, learning_starts=max(1_000, batch)
+        n_max=n_max,
+        l_max=n_max,
+        **{**overrides, "batch_size": batch},
+        learning_starts=max(1_000, batch),
     )
     rng = np.random.default_rng(0)
     buf = ReplayBuffer.from_config(cfg)
@@ -56,8 +82,16 @@ def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
         for i in range(20):  # warm-up
             state, m = update(state, batches[i % 8], key)
         states[name] = jax.block_until_ready(state)
+    matmul, ma, mb = make_matmul(peak_n)
+    peak_reps = max(3, int(2e10 // (2 * peak_n**3)))  # ≈ 20 GFLOP per timed block
+    peak_gflops = []
     rates = {name: [] for name in variants}
     for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(peak_reps):
+            out = matmul(ma, mb)
+        jax.block_until_ready(out)
+        peak_gflops.append(2 * peak_n**3 * peak_reps / (time.perf_counter() - t0) / 1e9)
         for name, update in variants.items():
             state = states[name]
             t0 = time.perf_counter()
@@ -74,8 +108,11 @@ def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
     except Exception:  # cost analysis is best-effort, backend dependent
         pass
     med = {name: statistics.median(r) for name, r in rates.items()}
+    peak = statistics.median(peak_gflops)
+    gflop_per_s = None if flops is None else flops * med["plain"] / 1e9
     return {
         "benchmark": "maddpg_update",
+        "preset": preset,
         "n_max": n_max,
         "batch": batch,
         "hidden": list(cfg.hidden),
@@ -87,7 +124,10 @@ def bench(n_max: int, batch: int, blocks: int, block: int) -> dict:
         "block": block,
         "compile_s": compile_s["plain"],
         "mflop_per_update": None if flops is None else round(flops / 1e6, 1),
-        "gflop_per_s": None if flops is None else round(flops * med["plain"] / 1e9, 1),
+        "gflop_per_s": None if gflop_per_s is None else round(gflop_per_s, 1),
+        "matmul_peak_n": peak_n,
+        "matmul_peak_gflop_per_s": round(peak, 1),
+        "share_of_peak": None if gflop_per_s is None else round(gflop_per_s / peak, 3),
         "nonfinite": bool(m.nonfinite),
         "loadavg_1min": round(os.getloadavg()[0], 2),
         "device": str(jax.devices()[0]),
@@ -104,10 +144,13 @@ def main() -> None:
     p.add_argument("--blocks", type=int, default=7)
     p.add_argument("--block", type=int, default=100)
     p.add_argument("--grid", action="store_true")
+    p.add_argument("--preset", default="paper", help="MADDPG preset: paper | strong")
+    p.add_argument("--peak-n", type=int, default=1024, help="size of the peak's square matmul")
     args = p.parse_args()
     grid = [(3, 64), (6, 64), (3, 1024), (6, 1024)] if args.grid else [(args.n_max, args.batch)]
     for n, b in grid:
-        print(json.dumps(bench(n, b, args.blocks, args.block)), flush=True)
+        row = bench(n, b, args.blocks, args.block, preset=args.preset, peak_n=args.peak_n)
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":
