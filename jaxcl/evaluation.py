@@ -184,24 +184,37 @@ def ceiling_rows(task: SpreadTask, episodes: int, seed: int) -> dict[str, list[d
 
 
 def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
-    """The actors of a training run's checkpoint (newest, or ``step``), for evaluation.
+    """The actors of a Simple Spread training run's checkpoint (newest, or ``step``), for
+    evaluation and scoring on the JAX Simple Spread (:func:`load_actors` with a family check).
+
+    Raises:
+        ValueError: anything :func:`load_actors` refuses, or a MultiWalker run (evaluation runs
+            on the JAX Simple Spread only; ``experiments/multiwalker_evaluate.py`` evaluates a
+            MultiWalker run on the real env).
+    """
+    _, config = read_run_config(Path(run_dir))
+    family = config.resolve().family
+    if family != "spread":
+        raise ValueError(
+            f"{run_dir}: a run's policy is evaluated and scored on the JAX Simple Spread only; "
+            f"this run is {family}"
+        )
+    return load_actors(run_dir, step)
+
+
+def load_actors(run_dir: str | Path, step: int | None = None) -> RunPolicy:
+    """The actors of a training run's checkpoint (newest, or ``step``), of either family.
 
     Works for ``jaxcl train`` folders of both backends and for a seed folder of a ``jaxcl
     curriculum`` comparison (``D/seed<s>``, whose JAX-path checkpoints live in ``D/checkpoints``).
     The step is checked against its sha256 manifest first; nothing is written.
 
     Raises:
-        ValueError: no ``config.json``, no checkpoint (or not ``step``), a damaged step, or a
-            MultiWalker run (evaluation runs on the JAX Simple Spread only).
+        ValueError: no ``config.json``, no checkpoint (or not ``step``), or a damaged step.
     """
     run_dir = Path(run_dir)
     saved, config = read_run_config(run_dir)
     run = config.resolve()
-    if run.family != "spread":
-        raise ValueError(
-            f"{run_dir}: a run's policy is evaluated and scored on the JAX Simple Spread only; "
-            f"this run is {run.family}"
-        )
     ckpt = run_dir / "checkpoints"
     if not ckpt.is_dir() and (run_dir.parent / "checkpoints").is_dir():
         ckpt = run_dir.parent / "checkpoints"  # a seed of a JAX-path comparison group
