@@ -132,6 +132,11 @@ def test_one_trace_for_a_pool_whatever_its_tasks_and_hyper_parameters():
 
 
 def test_host_entry_point_compiles_once_per_shape():
+    # Start from an empty program cache, so an earlier test that compiled this shape does not
+    # make the first call a cache hit (the test used to depend on the order tests ran in).
+    from jaxcl.envs.jax_rollout import _compiled_score
+
+    _compiled_score.cache_clear()
     tasks = [SpreadTask("p", 2, 1, max_cycles=5), SpreadTask("q", 3, 2, max_cycles=5)]
     first = score_spread_tasks(tasks, 3, seed=0)
     # Another mix of the same shapes, another seed, other hyper-parameters: no compile.
