@@ -16,7 +16,10 @@ face the same episodes (episode ``e`` resets with ``--seed + e``):
 Per policy: mean per-walker return and its standard error over episodes, success rate (no fall
 and a quarter of the course, :mod:`jaxcl.envs.multiwalker`), falls per episode (an episode that
 ends with a walker fallen or the package dropped: the env stops at the first fall), package
-displacement (Box2D units, mean, SE, max), and episode length. Reads the checkpoint only.
+displacement (Box2D units, mean, SE, max), and episode length. Also the run's learning curve
+from its ``metrics.jsonl``: every in-training evaluation record, and training episodes in bins
+of ``--bin`` episodes (mean return, fall rate, mean displacement, mean length). Reads the run
+folder only.
 """
 
 from __future__ import annotations
@@ -64,6 +67,41 @@ def evaluate_policy(env, policy, seeds) -> dict:
     }
 
 
+def training_curve(metrics: list[dict], bin_episodes: int) -> dict:
+    """The evaluation records and ``bin_episodes``-episode bins of the training episodes."""
+    evals = [
+        {
+            k: m.get(k)
+            for k in (
+                "env_steps",
+                "return_mean",
+                "success_rate",
+                "package_displacement",
+                "length_mean",
+            )
+        }
+        for m in metrics
+        if m.get("type") == "eval"
+    ]
+    eps = [m for m in metrics if m.get("type") == "episode"]
+    bins = []
+    for i in range(0, len(eps), bin_episodes):
+        chunk = eps[i : i + bin_episodes]
+        bins.append(
+            {
+                "episodes": [chunk[0]["episode"], chunk[-1]["episode"]],
+                "env_steps_end": chunk[-1]["env_steps"],
+                "return_mean": float(np.mean([e["return_mean"] for e in chunk])),
+                # A training episode shorter than max_cycles ended by a fall or the package dropping
+                # (arrival needs a walk of the whole course, which no episode made).
+                "length_mean": float(np.mean([e["length"] for e in chunk])),
+                "package_displacement": float(np.mean([e["package_displacement"] for e in chunk])),
+                "success_rate": float(np.mean([e["success"] for e in chunk])),
+            }
+        )
+    return {"evals": evals, "train_bins": bins, "bin_episodes": bin_episodes}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run-dir", type=Path, required=True)
@@ -71,6 +109,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=10_000, help="episode e resets with seed + e")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here")
+    p.add_argument("--bin", type=int, default=250, help="training episodes per curve bin")
     args = p.parse_args()
     if args.episodes < 1:
         p.error("--episodes: must be at least 1")
@@ -118,6 +157,7 @@ def main() -> None:
         "preset": run.config.preset,
         "episode_seeds": [int(seeds[0]), int(seeds[-1])],
         "policies": rows,
+        "training_curve": training_curve(metrics, args.bin),
         "wall_s": round(time.perf_counter() - t0, 1),
         "metadata": run_metadata(),
     }
