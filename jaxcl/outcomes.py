@@ -264,8 +264,13 @@ def _loglog_band(
     return lower, upper
 
 
+#: Slack of the "S(t) <= 0.5" test: a product that is exactly one half in exact arithmetic can
+#: land an ulp above it in floating point ((8/12)·(7/8)·(6/7) gives 0.5000000000000001).
+HALF_SLACK = 1e-12
+
+
 def _first_at_most_half(times: np.ndarray, curve: np.ndarray) -> float | None:
-    hit = np.flatnonzero(curve <= 0.5)
+    hit = np.flatnonzero(curve <= 0.5 + HALF_SLACK)
     return float(times[hit[0]]) if hit.size else None
 
 

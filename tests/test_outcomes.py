@@ -130,6 +130,16 @@ def _km_loop(times, observed):
     return out
 
 
+def test_kaplan_meier_median_at_exactly_one_half():
+    # Found by the property test below: S = (8/12)(7/8)(6/7) is 1/2 exactly but 0.5 + 1 ulp in
+    # floating point; the median is still t = 2, the first time S reaches one half.
+    times = [0, 0, 0, 0, 1, 2, 2, 2, 2, 2, 2, 2]
+    observed = [True] * 5 + [False] * 6 + [True]
+    km = kaplan_meier(times, observed)
+    assert km.survival[-1] == pytest.approx(0.5)
+    assert km.median == 2.0
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     st.lists(
