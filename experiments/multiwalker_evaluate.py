@@ -102,6 +102,18 @@ def training_curve(metrics: list[dict], bin_episodes: int) -> dict:
     return {"evals": evals, "train_bins": bins, "bin_episodes": bin_episodes}
 
 
+def run_policy(run, task: MultiWalkerTask, env):
+    """The host policy of a run's deterministic actors on ``env`` (``run``: :func:`load_actors`)."""
+    greedy = make_greedy(run.maddpg)
+    l_max = run.config.resolve().l_max
+
+    def policy(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        obs, mask = slot_obs(task, env, raw, run.maddpg.n_max, l_max)
+        return np.asarray(greedy(run.actor_params, pack(obs, mask)))[: task.n_walkers]
+
+    return policy
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run-dir", type=Path, required=True)
@@ -120,19 +132,14 @@ def main() -> None:
     if not isinstance(task, MultiWalkerTask):
         p.error(f"--run-dir: {args.run_dir} is a {spec.family} run; use `jaxcl evaluate` for it")
     env = make_env(task)
-    greedy = make_greedy(run.maddpg)
-    n, n_max = task.n_walkers, run.maddpg.n_max
-
-    def trained(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        obs, mask = slot_obs(task, env, raw, n_max, spec.l_max)
-        return np.asarray(greedy(run.actor_params, pack(obs, mask)))[:n]
 
     def zero(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return np.zeros((n, run.maddpg.act_dim), np.float32)
+        return np.zeros((task.n_walkers, run.maddpg.act_dim), np.float32)
 
     seeds = args.seed + np.arange(args.episodes)
     rows, t0 = {}, time.perf_counter()
-    for name, policy in (("run", trained), ("random", random_policy(env)), ("zero", zero)):
+    policies = (("run", run_policy(run, task, env)), ("random", random_policy(env)), ("zero", zero))
+    for name, policy in policies:
         t = time.perf_counter()
         rows[name] = evaluate_policy(env, policy, seeds)
         r = rows[name]

@@ -130,40 +130,23 @@ def test_multiwalker_run_actors_load_and_evaluate_on_the_real_env(tmp_path):
 
     from jaxcl.envs import make_env
     from jaxcl.evaluation import load_actors
-    from jaxcl.training.episodes import pack, slot_obs
-    from jaxcl.training.host_jit import make_greedy
+
+    from .training.helpers import tiny_config
 
     out = tmp_path / "mw"
-    cfg = TrainConfig(
-        tasks=("tiny-mw2",),
-        suite=TINY,
-        episodes=2,
-        eval_every=0,
-        checkpoint_every=0,
-        out=out,
-        maddpg={"hidden": (8,), "batch_size": 8, "buffer_size": 64, "learning_starts": 8},
-        progress=False,
-        backend="pettingzoo",
-    )
-    train(cfg)
+    train(tiny_config(out, tasks=("tiny-mw2",), episodes=2, eval_every=0, checkpoint_every=0))
     with pytest.raises(ValueError, match="Simple Spread only; this run is multiwalker"):
         load_policy(out)
     run = load_actors(out)
     assert run.step == 2 and run.maddpg.n_max == 2
-    spec = run.config.resolve()
-    task = spec.tasks["tiny-mw2"]
+    task = run.config.resolve().tasks["tiny-mw2"]
     env = make_env(task)
-    greedy = make_greedy(run.maddpg)
-
-    def policy(raw, rng):
-        obs, mask = slot_obs(task, env, raw, run.maddpg.n_max, spec.l_max)
-        return np.asarray(greedy(run.actor_params, pack(obs, mask)))[: task.n_walkers]
 
     path = Path(__file__).parents[1] / "experiments" / "multiwalker_evaluate.py"
     module_spec = importlib.util.spec_from_file_location("multiwalker_evaluate", path)
     mod = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(mod)
-    row = mod.evaluate_policy(env, policy, [0, 1])
+    row = mod.evaluate_policy(env, mod.run_policy(run, task, env), [0, 1])
     assert row["episodes"] == 2 and 0.0 <= row["falls_per_episode"] <= 1.0
     assert np.isfinite(row["return_mean"]) and np.isfinite(row["package_displacement_mean"])
     assert row["length_mean"] <= 10  # tiny-mw2's max_cycles
