@@ -307,17 +307,34 @@ class JaxTrainer:
         return learner, {f.name: np.asarray(getattr(buf, f.name)) for f in dataclasses.fields(buf)}
 
     def _restore(self) -> list[list]:
-        learner, buffer = self._tree()
+        # Peak memory: the replay buffers are most of a run (10 seeds x 1e6 transitions of
+        # spread 3/3 is ~4 GB), and a restore that held the fresh buffer, a NumPy copy of it as
+        # the template, the restored arrays and their device copies peaked at 4x that (two
+        # programs resuming side by side were OOM-killed). So the template's buffer leaves are
+        # unallocated ``np.empty`` (orbax reads only shape and dtype), the fresh buffer is dropped
+        # before the read, and the restored fields go to the device one at a time: ~1x + a field.
+        learner = {
+            "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
+            "ctr": tree_to_saveable(self.ctr),
+        }
+        fresh = self.seeds.buffer
+        buffer = {
+            f.name: np.empty(getattr(fresh, f.name).shape, getattr(fresh, f.name).dtype)
+            for f in dataclasses.fields(fresh)
+        }
         for c in self.configs if self.store.steps() else ():
             check_log_present(Path(c.out), self.store.steps()[-1])
+        self.seeds = self.seeds.replace(buffer=None)
+        del fresh
         try:
             r = self.store.restore_newest(learner, buffer, check_meta=self._check_meta)
         except NoCheckpointError as err:
             raise ValueError(f"--resume: {err}") from None
-        seeds = tree_from_saved(self.seeds.replace(buffer=None), r.learner["seeds"])
-        self.seeds = seeds.replace(
-            buffer=DeviceBuffer(**{k: jnp.asarray(v) for k, v in r.buffer.items()})
-        )
+        seeds = tree_from_saved(self.seeds, r.learner["seeds"])
+        fields = {}
+        for name in list(r.buffer):
+            fields[name] = jnp.array(r.buffer.pop(name))
+        self.seeds = seeds.replace(buffer=DeviceBuffer(**fields))
         self.ctr = tree_from_saved(self.ctr, r.learner["ctr"])
         self.resumed_from, self._skipped, self._verified = r.step, r.skipped, r.verified
         self.wall_s = float(r.meta.get("wall_s", 0.0))
