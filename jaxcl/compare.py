@@ -386,7 +386,8 @@ def summarize_run(
         "advances": [
             {k: r[k] for k in ("reason", "from_task", "to_task", "episode")} for r in advances
         ],
-        "episodes": len(episodes),
+        # By index, not by count: a thinned log (runlog.thin_records) keeps the last episode.
+        "episodes": int(episodes[-1]["episode"]) + 1 if episodes else 0,
         "env_steps": int(episodes[-1]["env_steps"]) if episodes else 0,
         # Bernoulli outcomes behind each rate, for its Wilson interval.
         "trials": {

@@ -43,7 +43,7 @@ import json
 import math
 import os
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -97,6 +97,41 @@ def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue
     return records
+
+
+def thin_records(records: Sequence[Mapping[str, Any]], every: int) -> list[dict[str, Any]]:
+    """A smaller log with the same summaries: for committing long runs.
+
+    Keeps every record that is not an ``episode`` or ``update`` record (evaluations, advances,
+    resumes), and of the per-episode records those whose episode index is a multiple of
+    ``every``, the first and the last episode of each stretch trained on one task, and the last
+    record of each type. :func:`jaxcl.compare.summarize_run` gives the same result on the thinned
+    log as on the full one (it counts episodes by index, and the tasks trained survive).
+
+    Raises:
+        ValueError: ``every`` < 1.
+    """
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    records = [dict(r) for r in records]
+    episode_at = [i for i, r in enumerate(records) if r.get("type") == "episode"]
+    keep_episode = set()
+    for j, i in enumerate(episode_at):
+        task = records[i].get("task")
+        before = records[episode_at[j - 1]].get("task") if j else None
+        after = records[episode_at[j + 1]].get("task") if j + 1 < len(episode_at) else None
+        if j == 0 or j + 1 == len(episode_at) or task != before or task != after:
+            keep_episode.add(i)
+    last_update = max((i for i, r in enumerate(records) if r.get("type") == "update"), default=None)
+    out = []
+    for i, r in enumerate(records):
+        kind = r.get("type")
+        if kind in ("episode", "update"):
+            regular = int(r.get("episode", 0)) % every == 0
+            if not (regular or i in keep_episode or i == last_update):
+                continue
+        out.append(r)
+    return out
 
 
 def precedes_checkpoint(rec: Mapping[str, Any], episodes_done: int) -> bool:

@@ -4,6 +4,7 @@ import gzip
 import json
 
 import numpy as np
+import pytest
 
 from jaxcl import figures
 from jaxcl.training.runlog import RunLog, log_exists, read_jsonl, stored_path
@@ -61,3 +62,74 @@ def test_figures_read_compressed_result_folders(tmp_path):
     np.testing.assert_allclose(returns, [-1.0, -2.0])
     out = figures.learning_curves({"complexity": strategy}, tmp_path / "curves.png")
     assert out.is_file() and out.stat().st_size > 0
+
+
+def _curriculum_log():
+    """A synthetic two-task curriculum log: 57 episodes on A, 3 on B (a quick advance), 40 on C,
+    an update after every episode, the target C evaluated every 10 episodes, one resume."""
+    tasks = ["A"] * 57 + ["B"] * 3 + ["C"] * 40
+    recs = []
+    for ep, task in enumerate(tasks):
+        recs.append({"type": "episode", "episode": ep, "task": task, "env_steps": 25 * (ep + 1)})
+        recs.append({"type": "update", "episode": ep, "env_steps": 25 * (ep + 1), "n": 6})
+        if ep in (56, 59):
+            recs.append(
+                {
+                    "type": "advance",
+                    "episode": ep,
+                    "reason": "threshold",
+                    "from_task": task,
+                    "to_task": "B" if task == "A" else "C",
+                }
+            )
+        if (ep + 1) % 10 == 0:
+            recs.append(
+                {
+                    "type": "eval",
+                    "episodes_done": ep + 1,
+                    "env_steps": 25 * (ep + 1),
+                    "task": "C",
+                    "episodes": 20,
+                    "return_mean": -ep / 10.0,
+                    "success_rate": min(1.0, ep / 80),
+                    "package_displacement": None,
+                }
+            )
+        if ep == 70:
+            recs.append({"type": "resume", "step": 70, "env_steps": 1775, "skipped": []})
+    return recs
+
+
+def test_thin_records_keeps_what_the_summaries_read(tmp_path):
+    from jaxcl.compare import summarize_run
+    from jaxcl.training.runlog import thin_records
+
+    full = _curriculum_log()
+    thin = thin_records(full, 25)
+    assert len(thin) < len(full) / 3
+    # every evaluation, advance and resume, in order
+    for kind in ("eval", "advance", "resume"):
+        assert [r for r in thin if r["type"] == kind] == [r for r in full if r["type"] == kind]
+    kept = [r["episode"] for r in thin if r["type"] == "episode"]
+    # multiples of 25, the ends of each task's stretch (B lasts 3 episodes), the last one
+    assert kept == [0, 25, 50, 56, 57, 59, 60, 75, 99]
+    assert [r["episode"] for r in thin if r["type"] == "update"] == [0, 25, 50, 75, 99]
+    assert thin == [r for r in full if r in thin]  # a subsequence: order unchanged
+    paths = []
+    for name, recs in (("full", full), ("thin", thin)):
+        p = tmp_path / name / "metrics.jsonl"
+        p.parent.mkdir()
+        p.write_text("".join(json.dumps(r) + "\n" for r in recs))
+        paths.append(p)
+    a, b = (summarize_run(p, ["A", "B", "C"], "C", 0.6, budget_steps=2500) for p in paths)
+    assert a == b
+    assert a["episodes"] == 100 and a["env_steps"] == 2500 and a["sequence_progress"] == 1.0
+
+
+def test_thin_records_every_one_is_the_identity_and_zero_is_refused():
+    from jaxcl.training.runlog import thin_records
+
+    full = _curriculum_log()
+    assert thin_records(full, 1) == full
+    with pytest.raises(ValueError, match="every"):
+        thin_records(full, 0)
