@@ -1,0 +1,137 @@
+"""Copies a curriculum table's run folder (``runs/...``) into ``experiments/results/`` for committing.
+
+A 10-seed, 1M-step strategy writes ~4.5 MB of gzipped log per seed, too much to commit for a
+5-strategy table. This copies every summary, table, figure and config, and writes each seed's
+log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records` (every
+evaluation, advance and resume record; every ``--every``-th episode and update record, the ends of
+each task's stretch and the last). It then checks that :func:`jaxcl.compare.summarize_run` gives
+the same per-seed result on the copy as on the full log, and stops with the seed named if not.
+Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
+``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
+copied ``metadata.json`` under ``"export"``.
+
+    python experiments/export_results.py runs/table3_strong experiments/results/table3_spread_strong
+    python experiments/export_results.py SRC DEST --every 40 --partial   # strategies done so far
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+from jaxcl.compare import summarize_run
+from jaxcl.training.runlog import read_jsonl, thin_records
+
+ROOT = Path(__file__).resolve().parents[1]
+_SNAPSHOT = re.compile(r"/tmp/[A-Za-z0-9_.-]+/")
+
+
+def relative(obj):
+    """``obj`` with absolute paths under the repository or a ``/tmp/<snapshot>/`` made relative."""
+    if isinstance(obj, str):
+        return _SNAPSHOT.sub("", obj.replace(str(ROOT) + "/", ""))
+    if isinstance(obj, list):
+        return [relative(x) for x in obj]
+    if isinstance(obj, dict):
+        return {k: relative(v) for k, v in obj.items()}
+    return obj
+
+
+def _write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(relative(obj), indent=2) + "\n")
+
+
+def _write_gz(path: Path, records) -> None:
+    text = "".join(json.dumps(r) + "\n" for r in records).encode()
+    with (
+        path.open("wb") as raw,
+        gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=9, mtime=0) as f,
+    ):
+        f.write(text)
+
+
+def export(src: Path, dest: Path, every: int, partial: bool) -> dict:
+    """Copies ``src`` to ``dest`` (see the module docstring); returns the ``export`` record."""
+    strategies = sorted(p.parent.name for p in src.glob("*/summary.json"))
+    started = sorted(p.parent.name for p in src.glob("*/checkpoints"))
+    missing = [s for s in started if s not in strategies]
+    if missing and not partial:
+        raise SystemExit(f"{src}: strategies {missing} have no summary.json yet (use --partial)")
+    if not strategies:
+        raise SystemExit(f"{src}: no strategy has a summary.json")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("table.md", "paired.json"):
+        if (src / name).is_file() and not partial:
+            shutil.copyfile(src / name, dest / name)
+    for png in src.glob("*.png"):
+        if not partial:
+            shutil.copyfile(png, dest / png.name)
+    before = after = 0
+    for strategy in strategies:
+        s_src, s_dest = src / strategy, dest / strategy
+        s_dest.mkdir(exist_ok=True)
+        summary = json.loads((s_src / "summary.json").read_text())
+        _write_json(s_dest / "summary.json", summary)
+        if (s_src / "pool_scores.json").is_file():
+            _write_json(
+                s_dest / "pool_scores.json", json.loads((s_src / "pool_scores.json").read_text())
+            )
+        for seed in summary["seeds"]:
+            r_src, r_dest = s_src / f"seed{seed}", s_dest / f"seed{seed}"
+            r_dest.mkdir(exist_ok=True)
+            _write_json(r_dest / "config.json", json.loads((r_src / "config.json").read_text()))
+            full = read_jsonl(r_src / "metrics.jsonl")
+            thin = thin_records(full, every)
+            before, after = before + len(full), after + len(thin)
+            (r_dest / "metrics.jsonl").unlink(missing_ok=True)
+            _write_gz(r_dest / "metrics.jsonl.gz", thin)
+            args = (
+                summary["order"],
+                summary["target"],
+                summary["threshold"],
+                summary["budget_steps"],
+            )
+            if summarize_run(r_dest / "metrics.jsonl", *args) != summarize_run(
+                r_src / "metrics.jsonl", *args
+            ):
+                raise SystemExit(
+                    f"{strategy}/seed{seed}: the thinned log's summary differs from the full log's"
+                )
+    record = {
+        "from": relative(str(src.resolve())),
+        "thinned_every": every,
+        "records": {"full": before, "kept": after},
+        "strategies": strategies,
+        "partial": bool(missing) or partial,
+        "checked": "jaxcl.compare.summarize_run equal on the thinned and the full log, every seed",
+    }
+    meta_path = src / "metadata.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() and not partial else {}
+    _write_json(dest / "metadata.json", {**meta, "export": record})
+    return record
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("src", type=Path, help="the table's --out folder (runs/...)")
+    ap.add_argument("dest", type=Path, help="experiments/results/<name>")
+    ap.add_argument("--every", type=int, default=40, help="keep every k-th episode/update record")
+    ap.add_argument(
+        "--partial",
+        action="store_true",
+        help="export the strategies finished so far (no table, paired stats or figures)",
+    )
+    args = ap.parse_args(argv)
+    record = export(args.src, args.dest, args.every, args.partial)
+    print(json.dumps(record, indent=2), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""experiments/export_results.py: a run folder copied for committing keeps its summaries."""
+
+import gzip
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from jaxcl.compare import summarize_run
+
+SRC = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax"
+
+
+def _module():
+    path = Path(__file__).parents[1] / "experiments" / "export_results.py"
+    spec = importlib.util.spec_from_file_location("export_results", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _one_strategy_folder(tmp_path):
+    """A copy of one committed strategy (2 seeds) with plain logs and an absolute-path argv."""
+    src = tmp_path / "runs" / "t3"
+    summary = json.loads((SRC / "complexity" / "summary.json").read_text())
+    summary["seeds"], summary["per_seed"] = summary["seeds"][:2], summary["per_seed"][:2]
+    for seed in summary["seeds"]:
+        d = src / "complexity" / f"seed{seed}"
+        d.mkdir(parents=True)
+        (d / "config.json").write_bytes(
+            (SRC / "complexity" / f"seed{seed}" / "config.json").read_bytes()
+        )
+        gz = SRC / "complexity" / f"seed{seed}" / "metrics.jsonl.gz"
+        (d / "metrics.jsonl").write_bytes(gzip.decompress(gz.read_bytes()))
+    (src / "complexity" / "summary.json").write_text(json.dumps(summary))
+    meta = {
+        "argv": ["/tmp/snap3/experiments/table3_spread.py", "--out", "runs/t3"],
+        "git_sha": None,
+    }
+    (src / "metadata.json").write_text(json.dumps(meta))
+    (src / "table.md").write_text("| strategy |\n")
+    return src, summary
+
+
+def test_export_thins_logs_keeps_summaries_and_scrubs_paths(tmp_path):
+    mod = _module()
+    src, summary = _one_strategy_folder(tmp_path)
+    dest = tmp_path / "results" / "t3"
+    record = mod.export(src, dest, every=10, partial=False)
+    assert record["thinned_every"] == 10 and record["strategies"] == ["complexity"]
+    assert record["records"]["kept"] < record["records"]["full"] / 3
+    args = (summary["order"], summary["target"], summary["threshold"], summary["budget_steps"])
+    for seed in summary["seeds"]:
+        copied = dest / "complexity" / f"seed{seed}"
+        assert (copied / "metrics.jsonl.gz").is_file() and not (copied / "metrics.jsonl").exists()
+        got = summarize_run(copied / "metrics.jsonl", *args)
+        assert got == summarize_run(src / "complexity" / f"seed{seed}" / "metrics.jsonl", *args)
+    meta = json.loads((dest / "metadata.json").read_text())
+    assert meta["argv"][0] == "experiments/table3_spread.py"
+    assert meta["export"]["checked"].startswith("jaxcl.compare.summarize_run")
+    assert (dest / "table.md").read_text() == "| strategy |\n"
+
+
+def test_export_names_the_seed_whose_thinned_summary_differs(tmp_path, monkeypatch):
+    mod = _module()
+    src, summary = _one_strategy_folder(tmp_path)
+
+    def drop_last_eval(recs, every):  # a broken thinning: the target's final evaluation is lost
+        target = [
+            i for i, r in enumerate(recs) if r["type"] == "eval" and r["task"] == summary["target"]
+        ]
+        last = target[-1]
+        return recs[:last] + recs[last + 1 :]
+
+    monkeypatch.setattr(mod, "thin_records", drop_last_eval)
+    with pytest.raises(SystemExit, match="complexity/seed0"):
+        mod.export(src, tmp_path / "out", every=10, partial=False)
+
+
+def test_export_refuses_an_unfinished_strategy_unless_partial(tmp_path):
+    mod = _module()
+    src, _ = _one_strategy_folder(tmp_path)
+    (src / "target" / "checkpoints" / "2000").mkdir(parents=True)
+    with pytest.raises(SystemExit, match="target"):
+        mod.export(src, tmp_path / "out", every=10, partial=False)
+    record = mod.export(src, tmp_path / "out", every=10, partial=True)
+    assert record["partial"] and record["strategies"] == ["complexity"]
+    assert not (tmp_path / "out" / "table.md").exists()
