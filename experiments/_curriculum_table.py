@@ -78,13 +78,16 @@ def main(name, pool, strategies, defaults, doc):
     t0 = time.perf_counter()
     summaries = []
     for strategy in chosen:
-        # --resume continues the strategies that have checkpoints and starts the others, so one
-        # command picks a many-session table up wherever the last session stopped.
-        ckpt = args.out / strategy / "checkpoints"
-        started = ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
-        one = {**settings, "resume": settings["resume"] and started}
+        # --resume continues the strategies (seeds) that have checkpoints and starts the others
+        # (jaxcl.compare.ComparisonConfig.resume), so one command picks a many-session table up.
         summaries += run_strategies(
-            pool, [strategy], args.out, scheduler=sched, jobs=args.jobs, backend=args.backend, **one
+            pool,
+            [strategy],
+            args.out,
+            scheduler=sched,
+            jobs=args.jobs,
+            backend=args.backend,
+            **settings,
         )
         if not summaries[-1].get("complete", True):
             print(f"stopped by {summaries[-1]['stopped']}; rerun with --resume", file=sys.stderr)

@@ -218,8 +218,10 @@ class Reproduce:
     table, compare curriculum strategies with MADDPG (strong preset), draw the figures — and
     write DIR/report.md. --size quick (the default): small but real sizes, a pipeline check (a
     few minutes on 2 CPU cores, jax backend); --size full: 50 episodes per task, learned
-    difficulty on spread-validation at 100k env steps x 3 seeds, both pools, 3 seeds, 60k env
-    steps per run, timeout 300 (a day or more on a CPU). Backend
+    difficulty on spread-validation at 100k env steps x 3 seeds, Table III's protocol (1M env
+    steps per seed, timeout 300; 10 seeds on spread-curriculum, 5 on spread-curriculum-hard) and
+    MultiWalker at 3 seeds x 60k steps (days on a CPU; rerun the same command to continue from
+    the checkpoints). Backend
     jax: spread scoring and MADDPG training on the JAX Simple Spread (MultiWalker always on
     PettingZoo); pettingzoo: everything on the real PettingZoo envs.
 
@@ -243,7 +245,11 @@ class Reproduce:
         except Stopped as stop:
             import signal
 
-            print(f"stopped by {stop.args[0]}; no report written", file=sys.stderr)
+            print(
+                f"stopped by {stop.args[0]}; no report written (rerun the same command to "
+                "continue from the checkpoints)",
+                file=sys.stderr,
+            )
             return 128 + int(getattr(signal, stop.args[0]))
         return 0
 
@@ -397,7 +403,8 @@ class Curriculum:
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
-    """Resume each seed's run from its newest checkpoint (the budget may grow)."""
+    """Continue each strategy's runs from their newest checkpoint where they have one and start
+    the others (the budget may grow)."""
     backend: Literal["jax", "pettingzoo"] = "jax"
     """jax: all seeds in one jitted program; pettingzoo: one host-loop run per seed."""
     preset: Preset = "paper"

@@ -98,7 +98,8 @@ class ComparisonConfig:
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
-    """Resume each seed's run from its newest checkpoint."""
+    """Continue from the newest checkpoint what has one (the seed group, or each host-loop
+    seed) and start the rest; a finished run only reloads its last checkpoint."""
     backend: str = "jax"
     """``jax``: a spread pool's seeds train together in one jitted program
     (:func:`jaxcl.training.train_group`, checkpoints in ``out/checkpoints``; ``jobs`` is then
@@ -137,11 +138,17 @@ def _watch_parent(parent_pid: int) -> None:
     os.kill(os.getpid(), signal.SIGTERM)
 
 
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether ``run_dir/checkpoints/`` holds a step folder (a seed group's or one run's)."""
+    ckpt = Path(run_dir) / "checkpoints"
+    return ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
+
+
 def _worker(config: TrainConfig, resume: bool, parent_pid: int, conn) -> None:
     # Module-level so that spawned worker processes can unpickle it.
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     try:
-        result: tuple = ("ok", train(config, resume=resume))
+        result: tuple = ("ok", train(config, resume=resume and has_checkpoint(config.out)))
     except BaseException as err:  # handed to the parent, which raises it
         result = ("error", err)
     try:
@@ -263,13 +270,17 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
     ]
     on_jax = uses_jax(configs[0])
     results: list[dict | None] = []
+    # resume = continue what has a checkpoint and start the rest, so one command picks a
+    # many-session comparison up wherever it stopped (a group, or each host-loop seed).
     if signals.signum is not None:  # stopped while scoring
         pass
     elif on_jax:
-        results = train_group(configs, group_dir=cfg.out, resume=cfg.resume)
+        results = train_group(
+            configs, group_dir=cfg.out, resume=cfg.resume and has_checkpoint(cfg.out)
+        )
     elif cfg.jobs == 1:
         for c in configs:  # the trainer catches a signal during its run; this one in between
-            results.append(train(c, resume=cfg.resume))
+            results.append(train(c, resume=cfg.resume and has_checkpoint(c.out)))
             if results[-1]["stopped"] or signals.signum is not None:
                 break
     else:

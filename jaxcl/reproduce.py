@@ -7,7 +7,10 @@ Stages (each writes under ``DIR``):
 2. ``table1/<family>/`` — validate the metric on both validation suites (the paper's Table I).
 3. ``curriculum/<pool>/<strategy>/`` — the curriculum comparison (Tables II–III): every
    strategy trained with MADDPG under the same env-step budget, evaluated on the target
-   (``jaxcl.compare``); ``--size quick`` runs the spread pool only, one seed, a small budget.
+   (``jaxcl.compare``); ``--size quick`` runs the spread pool only, one seed, a small budget;
+   ``--size full`` runs Table III's protocol (10 seeds x 1M env steps on ``spread-curriculum``,
+   5 on ``spread-curriculum-hard``) and MultiWalker at 3 seeds x 60k. A rerun of the same
+   command continues every stage from its checkpoints.
 4. ``figures/`` — learning curves, progression heatmaps, the validation scatter.
 5. ``report.md`` — what was run, with links and the headline numbers.
 """
@@ -42,6 +45,27 @@ class Stopped(Exception):
 
 
 @dataclasses.dataclass(frozen=True)
+class CurriculumStage:
+    """One pool's curriculum comparison: every strategy, these seeds, this protocol."""
+
+    pool: str
+    seeds: tuple[int, ...] = (0,)
+    budget_steps: int = 2500
+    """Env steps per seed and strategy."""
+    timeout: int = 20
+    """Episodes on a task before the scheduler advances regardless (the paper: 300)."""
+    window: int = 20
+    """Episodes of the scheduler's success-rate window."""
+    eval_every: int = 20
+    """Training episodes between evaluations (target and every pool task)."""
+    eval_episodes: int = 3
+    final_episodes: int = 200
+    """Spread: each seed's final policy against the ceilings on this many episodes."""
+    checkpoint_every: int = 100
+    max_to_keep: int = 3
+
+
+@dataclasses.dataclass(frozen=True)
 class ReproduceSize:
     """Sizes of one reproduce run."""
 
@@ -49,17 +73,10 @@ class ReproduceSize:
     pool_episodes: int
     permutations: int
     bootstrap: int
-    curriculum_pools: tuple[str, ...] = ("spread-curriculum",)
-    """Pools of the curriculum comparison (empty: skip the stage)."""
-    curriculum_seeds: tuple[int, ...] = (0,)
-    curriculum_steps: int = 2500
-    """Env steps per seed and strategy."""
-    curriculum_timeout: int = 20
-    """Episodes on a task before the scheduler advances regardless (the paper: 300)."""
-    curriculum_eval_every: int = 20
-    curriculum_eval_episodes: int = 3
+    curriculum: tuple[CurriculumStage, ...] = (CurriculumStage("spread-curriculum"),)
+    """The curriculum comparisons, one per pool (empty: skip the stage)."""
     curriculum_preset: str = "strong"
-    """MADDPG preset of the comparison (issue 14: the question needs a learner that learns)."""
+    """MADDPG preset of the comparisons (issue 14: the question needs a learner that learns)."""
     learned_suite: str | None = "spread-curriculum"
     """Suite of the learned-difficulty table (None: skip the stage)."""
     learned_steps: int = 500
@@ -69,17 +86,34 @@ class ReproduceSize:
 
 
 QUICK = ReproduceSize(validation_episodes=5, pool_episodes=5, permutations=2000, bootstrap=1000)
+#: Table III's protocol in experiments/RESULTS.md (fixed before any curriculum outcome).
+_TABLE3 = dict(
+    budget_steps=1_000_000,
+    timeout=300,
+    window=20,
+    eval_every=400,
+    eval_episodes=20,
+    final_episodes=500,
+    checkpoint_every=2000,
+    max_to_keep=1,
+)
 FULL = ReproduceSize(
     validation_episodes=50,
     pool_episodes=50,
     permutations=10000,
     bootstrap=2000,
-    curriculum_pools=("spread-curriculum", "multiwalker-curriculum"),
-    curriculum_seeds=(0, 1, 2),
-    curriculum_steps=60000,
-    curriculum_timeout=300,
-    curriculum_eval_every=50,
-    curriculum_eval_episodes=10,
+    curriculum=(
+        CurriculumStage("spread-curriculum", seeds=tuple(range(10)), **_TABLE3),
+        CurriculumStage("spread-curriculum-hard", seeds=tuple(range(5)), **_TABLE3),
+        CurriculumStage(
+            "multiwalker-curriculum",
+            seeds=(0, 1, 2),
+            budget_steps=60000,
+            timeout=300,
+            eval_every=50,
+            eval_episodes=10,
+        ),
+    ),
     learned_suite="spread-validation",
     learned_steps=100_000,
     learned_seeds=(0, 1, 2),
@@ -138,14 +172,18 @@ def reproduce(
     # Relative stage costs, from the quick size's measured wall times on 2 CPU cores (jax
     # backend: 6 s, 3 s, 7 s, 34 s, 1 s; the pettingzoo backend's curriculum stage took 85 s);
     # only used for the "about N s left" estimate.
-    curriculum_weight = 5.7 if backend == "jax" else 14.0
+    # A curriculum stage scales with its seed-steps (quick: 1 seed x 2500 steps).
+    per_seed_step = (5.7 if backend == "jax" else 14.0) / 2500
     weights = {
         "score curriculum pools": 1.0,
         "validate spread-validation": 0.5,
         "validate multiwalker-validation": 1.2,
         "validate spread-validation, policy assignment": 0.5,
         **({f"learned difficulty {size.learned_suite}": 3.0} if size.learned_suite else {}),
-        **{f"curriculum {p}": curriculum_weight for p in size.curriculum_pools},
+        **{
+            f"curriculum {c.pool}": per_seed_step * len(c.seeds) * c.budget_steps
+            for c in size.curriculum
+        },
         "figures": 0.2,
     }
     stages = _Stages(weights)
@@ -227,19 +265,27 @@ def reproduce(
         stages.finish()
 
     comparisons = {}
-    for pool in size.curriculum_pools:
+    for c in size.curriculum:
+        pool = c.pool
         stages.start(f"curriculum {pool}")
+        # resume=True: a rerun continues the strategies (seeds) with checkpoints and starts the
+        # others, as the learned stage does, so a many-session --size full picks up where it
+        # stopped; a finished strategy only reloads its last checkpoint.
         comparisons[pool] = run_strategies(
             pool,
             STRATEGY_ORDER,
             out / "curriculum" / pool,
-            budget_steps=size.curriculum_steps,
-            seeds=size.curriculum_seeds,
-            eval_every=size.curriculum_eval_every,
-            eval_episodes=size.curriculum_eval_episodes,
+            budget_steps=c.budget_steps,
+            seeds=c.seeds,
+            eval_every=c.eval_every,
+            eval_episodes=c.eval_episodes,
             score_episodes=size.pool_episodes,
-            scheduler=SchedulerConfig(timeout=size.curriculum_timeout),
+            scheduler=SchedulerConfig(timeout=c.timeout, window=c.window),
             preset=size.curriculum_preset,
+            final_episodes=c.final_episodes,
+            checkpoint_every=c.checkpoint_every,
+            max_to_keep=c.max_to_keep,
+            resume=True,
             backend=backend,
         )
         stopped = [c for c in comparisons[pool] if not c.get("complete", True)]

@@ -396,3 +396,40 @@ def test_budget_below_the_timeout_walk_is_flagged():
     assert "the budget cannot reach the target at this timeout" in warning
     assert "2000 env steps <= 2500" in warning and warning in comparison_text(s)
     assert budget_warning({**s, "timeout_steps_to_target": None}) is None  # random / target
+
+
+def test_resume_continues_what_has_a_checkpoint_and_starts_the_rest(tmp_path, monkeypatch):
+    # ComparisonConfig.resume: a group with a checkpoint step resumes, a fresh one starts (no
+    # "no checkpoint to resume from"), so one command picks a many-session table up.
+    import jaxcl.compare as cmp
+
+    monkeypatch.setattr(
+        cmp,
+        "pool_scores",
+        lambda pool, *a: [
+            {"name": t.name, "n_agents": t.n_agents, "combined": {"mean": 0.0}}
+            for t in cmp.load_suite(pool).tasks
+        ],
+    )
+    seen = []
+
+    def group(configs, group_dir, resume):
+        seen.append(resume)
+        return [{"stopped": "SIGTERM"} for _ in configs]
+
+    monkeypatch.setattr(cmp, "train_group", group)
+    kw = dict(pool="spread-curriculum", budget_steps=100, seeds=(0, 1), resume=True)
+    fresh = cmp.run_comparison(
+        cmp.ComparisonConfig(strategy="complexity", out=tmp_path / "a", **kw)
+    )
+    (tmp_path / "b" / "checkpoints" / "40").mkdir(parents=True)
+    started = cmp.run_comparison(
+        cmp.ComparisonConfig(strategy="complexity", out=tmp_path / "b", **kw)
+    )
+    (tmp_path / "c" / "checkpoints").mkdir(parents=True)  # a folder without a step
+    empty = cmp.run_comparison(
+        cmp.ComparisonConfig(strategy="complexity", out=tmp_path / "c", **kw)
+    )
+    assert seen == [False, True, False]
+    assert not any(r["complete"] for r in (fresh, started, empty))
+    assert cmp.has_checkpoint(tmp_path / "b") and not cmp.has_checkpoint(tmp_path / "c")

@@ -4,11 +4,11 @@ import json
 
 import pytest
 
-from jaxcl.reproduce import ReproduceSize, reproduce, tied_groups
+from jaxcl.reproduce import FULL, CurriculumStage, ReproduceSize, reproduce, tied_groups
 
 
 def test_reproduce_tiny_writes_report_and_every_stage(tmp_path):
-    size = ReproduceSize(1, 1, 100, 50, curriculum_pools=(), learned_suite=None)
+    size = ReproduceSize(1, 1, 100, 50, curriculum=(), learned_suite=None)
     report = reproduce(tmp_path / "r", size, seed=0)
     text = report.read_text()
     out = report.parent
@@ -50,10 +50,11 @@ def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
         1,
         100,
         50,
-        curriculum_steps=100,
-        curriculum_timeout=2,
-        curriculum_eval_every=3,
-        curriculum_eval_episodes=1,
+        curriculum=(
+            CurriculumStage(
+                "spread-curriculum", budget_steps=100, timeout=2, eval_every=3, eval_episodes=1
+            ),
+        ),
         learned_steps=100,
         learned_eval_episodes=100,
     )
@@ -93,3 +94,37 @@ def test_a_stopped_curriculum_stage_writes_no_report_and_exits_143(tmp_path, mon
     assert main(["reproduce", "--out", str(tmp_path / "r")]) == 143
     assert calls == ["spread-curriculum"]  # nothing after the stopped stage
     assert not (tmp_path / "r" / "report.md").exists()
+
+
+def test_each_curriculum_stage_passes_its_own_protocol_and_continues(tmp_path, monkeypatch):
+    # --size full runs pools at different seed counts; every setting of a stage reaches the
+    # comparison, and resume=True so that rerunning the command continues from checkpoints.
+    import jaxcl.reproduce as rep
+
+    monkeypatch.setattr(rep, "score_tasks", lambda *a, **k: [])
+    monkeypatch.setattr(
+        rep, "validate_suite", lambda name, *a, **k: {"spread": {}, "multiwalker": {}}
+    )
+    calls = []
+
+    def record(pool, strategies, out, **kw):
+        calls.append((pool, kw))
+        return [{"complete": False, "stopped": "SIGTERM", "out": str(out)}]
+
+    monkeypatch.setattr(rep, "run_strategies", record)
+    size = ReproduceSize(1, 1, 100, 50, curriculum=FULL.curriculum[1:2], learned_suite=None)
+    with pytest.raises(rep.Stopped):
+        reproduce(tmp_path / "r", size, seed=0)
+    ((pool, kw),) = calls
+    stage = FULL.curriculum[1]
+    assert pool == "spread-curriculum-hard" == stage.pool
+    assert kw["seeds"] == (0, 1, 2, 3, 4) and kw["budget_steps"] == 1_000_000
+    assert kw["scheduler"].timeout == 300 and kw["scheduler"].window == 20
+    assert (kw["eval_every"], kw["eval_episodes"], kw["final_episodes"]) == (400, 20, 500)
+    assert (kw["checkpoint_every"], kw["max_to_keep"], kw["resume"]) == (2000, 1, True)
+    assert [c.pool for c in FULL.curriculum] == [
+        "spread-curriculum",
+        "spread-curriculum-hard",
+        "multiwalker-curriculum",
+    ]
+    assert FULL.curriculum[0].seeds == tuple(range(10))
