@@ -1,4 +1,5 @@
-"""Shared driver of table2_multiwalker.py and table3_spread.py (argument parsing and outputs).
+"""Shared driver of table2_multiwalker.py, table3_spread.py and table3_spread_hard.py (argument
+parsing and outputs).
 
 Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
 writes <out>/table.md (per strategy, then the paired differences complexity − each strategy over
@@ -53,9 +54,24 @@ def main(name, pool, strategies, defaults, doc):
         default=defaults.get("preset", "paper"),
         help="MADDPG preset, the same for every strategy (paper: the paper-faithful tables)",
     )
-    ap.add_argument("--checkpoint-every", type=int, default=100, help="training episodes")
-    ap.add_argument("--final-episodes", type=int, default=200, help="final target evaluation")
-    ap.add_argument("--max-to-keep", type=int, default=3, help="checkpoints kept per strategy")
+    ap.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=defaults.get("checkpoint_every", 100),
+        help="training episodes",
+    )
+    ap.add_argument(
+        "--final-episodes",
+        type=int,
+        default=defaults.get("final_episodes", 200),
+        help="final target evaluation",
+    )
+    ap.add_argument(
+        "--max-to-keep",
+        type=int,
+        default=defaults.get("max_to_keep", 3),
+        help="checkpoints kept per strategy",
+    )
     ap.add_argument("--resume", action="store_true", help="continue every strategy's runs")
     args = ap.parse_args()
     settings = dict(

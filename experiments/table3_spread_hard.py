@@ -1,0 +1,34 @@
+"""Table III on the harder pool: curriculum strategies on `spread-curriculum-hard` (target 5/5).
+
+Issue 14's second Table III pool, picked from the learned-difficulty table before any curriculum
+outcome (experiments/RESULTS.md): n1-m1 -> n2-m2 -> n3-m3 -> n4-m4 -> n5-m5, all local_ratio
+0.5, 5 agent and landmark slots. At 100k env steps the strong learner closes 0.17 of 5/5's gap,
+so target-only training is far from solving it. The defaults are Table III's strong-learner
+protocol (1M env steps per seed, the paper's timeout 300, window 20, the target and every pool
+task evaluated every 400 episodes on 20 episodes, each seed's final policy on 500 episodes
+against the ceilings) at 5 seeds; --resume continues it from its checkpoints.
+
+    python experiments/table3_spread_hard.py --out runs/table3_hard --resume
+"""
+
+from _curriculum_table import main
+
+if __name__ == "__main__":
+    main(
+        "table3_spread_hard",
+        "spread-curriculum-hard",
+        ["complexity", "parameter", "random", "reverse", "target"],
+        dict(
+            budget_steps=1_000_000,
+            seeds=(0, 1, 2, 3, 4),
+            eval_every=400,
+            eval_episodes=20,
+            timeout=300,
+            window=20,
+            preset="strong",
+            checkpoint_every=2000,
+            final_episodes=500,
+            max_to_keep=1,
+        ),
+        __doc__,
+    )
