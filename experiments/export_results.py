@@ -55,7 +55,7 @@ def _write_gz(path: Path, records) -> None:
         f.write(text)
 
 
-def export(src: Path, dest: Path, every: int, partial: bool) -> dict:
+def export(src: Path, dest: Path, every: int, partial: bool, note: str | None = None) -> dict:
     """Copies ``src`` to ``dest`` (see the module docstring); returns the ``export`` record."""
     strategies = sorted(p.parent.name for p in src.glob("*/summary.json"))
     started = sorted(p.parent.name for p in src.glob("*/checkpoints"))
@@ -109,6 +109,7 @@ def export(src: Path, dest: Path, every: int, partial: bool) -> dict:
         "strategies": strategies,
         "partial": bool(missing) or partial,
         "checked": "jaxcl.compare.summarize_run equal on the thinned and the full log, every seed",
+        **({"note": note} if note else {}),
     }
     meta_path = src / "metadata.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() and not partial else {}
@@ -128,8 +129,9 @@ def main(argv=None) -> None:
         action="store_true",
         help="export the strategies finished so far (no table, paired stats or figures)",
     )
+    ap.add_argument("--note", help="recorded with the export (e.g. which code ran the table)")
     args = ap.parse_args(argv)
-    record = export(args.src, args.dest, args.every, args.partial)
+    record = export(args.src, args.dest, args.every, args.partial, args.note)
     print(json.dumps(record, indent=2), file=sys.stderr)
 
 
