@@ -1,10 +1,11 @@
 """Copies a curriculum table's run folder (``runs/...``) into ``experiments/results/`` for committing.
 
 A 10-seed, 1M-step strategy writes ~4.5 MB of gzipped log per seed, too much to commit for a
-5-strategy table. This copies every summary, table, figure and config, and writes each seed's
-log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records` (every
-evaluation, advance and resume record; every ``--every``-th episode and update record, the ends of
-each task's stretch and the last). It then checks that :func:`jaxcl.compare.summarize_run` gives
+5-strategy table. This copies every summary, table, figure, config and final evaluation, and writes
+each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records`
+(every evaluation, advance and resume record; every ``--every``-th episode and update record, the
+ends of each task's stretch and the last).
+It then checks that :func:`jaxcl.compare.summarize_run` gives
 the same per-seed result on the copy as on the full log, and stops with the seed named if not.
 Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
 ``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
@@ -84,7 +85,8 @@ def export(src: Path, dest: Path, every: int, partial: bool, note: str | None = 
         for seed in summary["seeds"]:
             r_src, r_dest = s_src / f"seed{seed}", s_dest / f"seed{seed}"
             r_dest.mkdir(exist_ok=True)
-            _write_json(r_dest / "config.json", json.loads((r_src / "config.json").read_text()))
+            for js in sorted(r_src.glob("*.json")):  # config.json, final_evaluation.json
+                _write_json(r_dest / js.name, json.loads(js.read_text()))
             full = read_jsonl(r_src / "metrics.jsonl")
             thin = thin_records(full, every)
             before, after = before + len(full), after + len(thin)
