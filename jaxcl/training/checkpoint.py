@@ -160,13 +160,14 @@ class CheckpointStore:
             int(p.name) for p in self.directory.iterdir() if p.is_dir() and p.name.isdigit()
         )
 
-    def save(self, step: int, learner: Any, buffer: Mapping[str, np.ndarray], meta: dict) -> None:
+    def save(self, step: int, learner: Any, buffer: Mapping[str, Any], meta: dict) -> None:
         """Writes step ``step`` and waits until it is on disk (so a following crash keeps it).
 
         Args:
             step: the step number (training episodes completed); must be new.
             learner: a pytree of arrays (typed keys already converted with :func:`keys_to_data`).
-            buffer: ``{name: np.ndarray}``.
+            buffer: ``{name: array}``, NumPy or jax (a jax Array is written without the copy
+                orbax makes of a NumPy array); restored as NumPy either way.
             meta: JSON-serialisable dict.
         """
         mgr = self.manager

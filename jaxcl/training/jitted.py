@@ -298,13 +298,21 @@ class JaxTrainer:
                 )
 
     def _tree(self) -> tuple[dict, dict]:
-        """``(learner item, buffer item)`` of the checkpoint, NumPy leaves, keys as key data."""
+        """``(learner item, buffer item)`` of the checkpoint: the learner with NumPy leaves (keys
+        as key data), the replay buffers as the device arrays themselves.
+
+        Memory: orbax copies a NumPy array it is handed before writing it, but not a jax Array
+        (measured: saving a 1 GB NumPy array peaked at +1 GB, the same data as a jax Array at
+        +0). A Table III program's buffers are ~5 GB, and that copy at every save OOM-killed
+        one of two programs side by side. The save is synchronous (``wait_until_finished``), so
+        the arrays are not donated to the next chunk while orbax reads them.
+        """
         learner = {
             "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
             "ctr": tree_to_saveable(self.ctr),
         }
         buf = self.seeds.buffer
-        return learner, {f.name: np.asarray(getattr(buf, f.name)) for f in dataclasses.fields(buf)}
+        return learner, {f.name: getattr(buf, f.name) for f in dataclasses.fields(buf)}
 
     def _restore(self) -> list[list]:
         # Peak memory: the replay buffers are most of a run (10 seeds x 1e6 transitions of
