@@ -15,8 +15,8 @@ per run shape:
   that are equal for all seeds (env steps, updates, the replay pointer) stay scalars, so the update
   and evaluation schedules are real ``lax.cond`` branches instead of ``select``-s that would run
   every branch (what ``jit(vmap(train))`` of a single-seed program turns a batched predicate into);
-* the seed axis is sharded over the available devices (``NamedSharding`` on a 1-D ``"seeds"``
-  mesh) when the seed count is a multiple of the device count; nothing changes for the user.
+* the seed axis is sharded over the devices (1-D ``"seeds"`` mesh) when the seed count is a
+  multiple of the device count; nothing changes for the user.
 
 **Same config, same schedule, same outputs.** It reads the same
 :class:`~jaxcl.training.TrainConfig` and writes, per seed, the same ``config.json`` and
@@ -27,9 +27,9 @@ exploration noise and the scheduler rule are the config's, identical to the host
 What differs, by construction:
 
 * random numbers: env spawns, exploration noise, replay sampling and the ``random`` strategy's
-  draws come from typed JAX keys (``key(seed)`` split into init/act/update/env/eval, and
-  ``key(scheduler.seed)`` for the ``random`` strategy's draws), not
-  from NumPy ``SeedSequence``-s, so a run is not bit-identical to the host loop's for the same seed;
+  draws come from typed JAX keys (``key(seed)`` split into init/act/update/env/eval;
+  ``key(scheduler.seed)`` for the ``random`` draws), not NumPy ``SeedSequence``-s, so a run is
+  not bit-identical to the host loop's for the same seed;
 * records are produced per chunk of episodes (the scan), so ``wall_s`` in an episode record is
   interpolated linearly over its chunk;
 * every episode of a pool has the same length: the pool's tasks must share ``max_cycles``
@@ -298,15 +298,10 @@ class JaxTrainer:
                 )
 
     def _tree(self) -> tuple[dict, dict]:
-        """``(learner item, buffer item)`` of the checkpoint: the learner with NumPy leaves (keys
-        as key data), the replay buffers as the device arrays themselves.
-
-        Memory: orbax copies a NumPy array it is handed before writing it, but not a jax Array
-        (measured: saving a 1 GB NumPy array peaked at +1 GB, the same data as a jax Array at
-        +0). A Table III program's buffers are ~5 GB, and that copy at every save OOM-killed
-        one of two programs side by side. The save is synchronous (``wait_until_finished``), so
-        the arrays are not donated to the next chunk while orbax reads them.
-        """
+        """``(learner item, buffer item)``: the learner with NumPy leaves (keys as key data), the
+        buffers as the device arrays, which orbax writes without the copy it makes of a NumPy
+        array (+1x the buffers at every save: it OOM-killed a Table III program). The save is
+        synchronous, so nothing is donated while orbax reads them."""
         learner = {
             "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
             "ctr": tree_to_saveable(self.ctr),
@@ -315,21 +310,18 @@ class JaxTrainer:
         return learner, {f.name: getattr(buf, f.name) for f in dataclasses.fields(buf)}
 
     def _restore(self) -> list[list]:
-        # Peak memory: the replay buffers are most of a run (10 seeds x 1e6 transitions of
-        # spread 3/3 is ~4 GB), and a restore that held the fresh buffer, a NumPy copy of it as
-        # the template, the restored arrays and their device copies peaked at 4x that (two
-        # programs resuming side by side were OOM-killed). So the template's buffer leaves are
-        # unallocated ``np.empty`` (orbax reads only shape and dtype), the fresh buffer is dropped
-        # before the read, and the restored fields go to the device one at a time: ~1x + a field.
+        # Peak memory (the buffers are ~5 GB for 10 seeds of 3/3; holding the fresh buffer, a
+        # template copy, the restored arrays and their device copies OOM-killed a resume): the
+        # template is unallocated np.empty (orbax reads shape and dtype), the fresh buffer is
+        # dropped first, and the restored fields go to the device one at a time.
         learner = {
             "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
             "ctr": tree_to_saveable(self.ctr),
         }
-        fresh = self.seeds.buffer
-        buffer = {
-            f.name: np.empty(getattr(fresh, f.name).shape, getattr(fresh, f.name).dtype)
-            for f in dataclasses.fields(fresh)
+        fresh = {
+            f.name: getattr(self.seeds.buffer, f.name) for f in dataclasses.fields(DeviceBuffer)
         }
+        buffer = {k: np.empty(v.shape, v.dtype) for k, v in fresh.items()}
         for c in self.configs if self.store.steps() else ():
             check_log_present(Path(c.out), self.store.steps()[-1])
         self.seeds = self.seeds.replace(buffer=None)
@@ -339,9 +331,7 @@ class JaxTrainer:
         except NoCheckpointError as err:
             raise ValueError(f"--resume: {err}") from None
         seeds = tree_from_saved(self.seeds, r.learner["seeds"])
-        fields = {}
-        for name in list(r.buffer):
-            fields[name] = jnp.array(r.buffer.pop(name))
+        fields = {name: jnp.array(r.buffer.pop(name)) for name in list(r.buffer)}
         self.seeds = seeds.replace(buffer=DeviceBuffer(**fields))
         self.ctr = tree_from_saved(self.ctr, r.learner["ctr"])
         self.resumed_from, self._skipped, self._verified = r.step, r.skipped, r.verified
