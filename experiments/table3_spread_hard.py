@@ -13,22 +13,13 @@ against the ceilings) at 5 seeds; --resume continues it from its checkpoints.
 
 from _curriculum_table import main
 
+from jaxcl.reproduce import TABLE3_PROTOCOL
+
 if __name__ == "__main__":
     main(
         "table3_spread_hard",
         "spread-curriculum-hard",
         ["complexity", "parameter", "random", "reverse", "target"],
-        dict(
-            budget_steps=1_000_000,
-            seeds=(0, 1, 2, 3, 4),
-            eval_every=400,
-            eval_episodes=20,
-            timeout=300,
-            window=20,
-            preset="strong",
-            checkpoint_every=2000,
-            final_episodes=500,
-            max_to_keep=1,
-        ),
+        dict(seeds=(0, 1, 2, 3, 4), preset="strong", **TABLE3_PROTOCOL),
         __doc__,
     )

@@ -52,6 +52,7 @@ from jaxcl.intervals import mean_ci, rate_ci
 from jaxcl.target_outcomes import paired_comparisons, seed_outcomes, strategy_outcomes
 from jaxcl.tasks import SpreadTask, load_suite
 from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
+from jaxcl.training.checkpoint import has_checkpoint
 from jaxcl.training.lock import FolderLock
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
 
@@ -136,12 +137,6 @@ def _watch_parent(parent_pid: int) -> None:
     while os.getppid() == parent_pid:
         time.sleep(0.5)
     os.kill(os.getpid(), signal.SIGTERM)
-
-
-def has_checkpoint(run_dir: str | Path) -> bool:
-    """Whether ``run_dir/checkpoints/`` holds a step folder (a seed group's or one run's)."""
-    ckpt = Path(run_dir) / "checkpoints"
-    return ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())
 
 
 def _worker(config: TrainConfig, resume: bool, parent_pid: int, conn) -> None:

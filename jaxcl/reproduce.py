@@ -86,8 +86,10 @@ class ReproduceSize:
 
 
 QUICK = ReproduceSize(validation_episodes=5, pool_episodes=5, permutations=2000, bootstrap=1000)
-#: Table III's protocol in experiments/RESULTS.md (fixed before any curriculum outcome).
-_TABLE3 = dict(
+#: Table III's strong-learner protocol in experiments/RESULTS.md (fixed before any curriculum
+#: outcome): the CurriculumStage fields of both spread pools, and the defaults of
+#: experiments/table3_spread_hard.py.
+TABLE3_PROTOCOL = dict(
     budget_steps=1_000_000,
     timeout=300,
     window=20,
@@ -103,8 +105,8 @@ FULL = ReproduceSize(
     permutations=10000,
     bootstrap=2000,
     curriculum=(
-        CurriculumStage("spread-curriculum", seeds=tuple(range(10)), **_TABLE3),
-        CurriculumStage("spread-curriculum-hard", seeds=tuple(range(5)), **_TABLE3),
+        CurriculumStage("spread-curriculum", seeds=tuple(range(10)), **TABLE3_PROTOCOL),
+        CurriculumStage("spread-curriculum-hard", seeds=tuple(range(5)), **TABLE3_PROTOCOL),
         CurriculumStage(
             "multiwalker-curriculum",
             seeds=(0, 1, 2),
@@ -265,8 +267,8 @@ def reproduce(
         stages.finish()
 
     comparisons = {}
-    for c in size.curriculum:
-        pool = c.pool
+    for stage in size.curriculum:
+        pool = stage.pool
         stages.start(f"curriculum {pool}")
         # resume=True: a rerun continues the strategies (seeds) with checkpoints and starts the
         # others, as the learned stage does, so a many-session --size full picks up where it
@@ -275,16 +277,16 @@ def reproduce(
             pool,
             STRATEGY_ORDER,
             out / "curriculum" / pool,
-            budget_steps=c.budget_steps,
-            seeds=c.seeds,
-            eval_every=c.eval_every,
-            eval_episodes=c.eval_episodes,
+            budget_steps=stage.budget_steps,
+            seeds=stage.seeds,
+            eval_every=stage.eval_every,
+            eval_episodes=stage.eval_episodes,
             score_episodes=size.pool_episodes,
-            scheduler=SchedulerConfig(timeout=c.timeout, window=c.window),
+            scheduler=SchedulerConfig(timeout=stage.timeout, window=stage.window),
             preset=size.curriculum_preset,
-            final_episodes=c.final_episodes,
-            checkpoint_every=c.checkpoint_every,
-            max_to_keep=c.max_to_keep,
+            final_episodes=stage.final_episodes,
+            checkpoint_every=stage.checkpoint_every,
+            max_to_keep=stage.max_to_keep,
             resume=True,
             backend=backend,
         )

@@ -74,16 +74,23 @@ def test_reproduce_with_a_tiny_curriculum_stage(tmp_path):
     assert "gap closed" in text  # the comparison's final evaluation column
 
 
+def _skip_the_tables(monkeypatch):
+    """Pool scoring and validation return nothing, so reproduce reaches its curriculum stage."""
+    import jaxcl.reproduce as rep
+
+    monkeypatch.setattr(rep, "score_tasks", lambda *a, **k: [])
+    monkeypatch.setattr(
+        rep, "validate_suite", lambda name, *a, **k: {"spread": {}, "multiwalker": {}}
+    )
+
+
 def test_a_stopped_curriculum_stage_writes_no_report_and_exits_143(tmp_path, monkeypatch):
     # Reliability row 4 for reproduce: a comparison stopped by SIGTERM returns an incomplete
     # summary; reproduce must not write a report that looks complete, and exit 128 + SIGTERM.
     import jaxcl.reproduce as rep
     from jaxcl.cli import main
 
-    monkeypatch.setattr(rep, "score_tasks", lambda *a, **k: [])
-    monkeypatch.setattr(
-        rep, "validate_suite", lambda name, *a, **k: {"spread": {}, "multiwalker": {}}
-    )
+    _skip_the_tables(monkeypatch)
     calls = []
 
     def stopped(pool, strategies, out, **kw):
@@ -101,10 +108,7 @@ def test_each_curriculum_stage_passes_its_own_protocol_and_continues(tmp_path, m
     # comparison, and resume=True so that rerunning the command continues from checkpoints.
     import jaxcl.reproduce as rep
 
-    monkeypatch.setattr(rep, "score_tasks", lambda *a, **k: [])
-    monkeypatch.setattr(
-        rep, "validate_suite", lambda name, *a, **k: {"spread": {}, "multiwalker": {}}
-    )
+    _skip_the_tables(monkeypatch)
     calls = []
 
     def record(pool, strategies, out, **kw):

@@ -309,6 +309,12 @@ class CheckpointStore:
             self._manager = None
 
 
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether ``run_dir/checkpoints/`` holds a step folder (a seed group's or one run's):
+    what decides "continue" rather than "start" when a many-session run is rerun."""
+    return bool(CheckpointStore(Path(run_dir) / "checkpoints").steps())
+
+
 def _reason(err: BaseException) -> str:
     text = str(err).strip().splitlines()
     return f"{type(err).__name__}: {text[0][:160] if text else ''}"

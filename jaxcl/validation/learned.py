@@ -251,7 +251,7 @@ def _one_task(
 
 def _train(task, config: LearnedConfig, folder: Path, suite: str | None) -> float:
     from jaxcl.training import JaxTrainer, TrainConfig, same_seed_group
-    from jaxcl.training.checkpoint import CheckpointStore
+    from jaxcl.training.checkpoint import has_checkpoint
 
     base = TrainConfig.one_task(
         task.name,
@@ -267,9 +267,7 @@ def _train(task, config: LearnedConfig, folder: Path, suite: str | None) -> floa
         out=folder,
     )
     configs = same_seed_group(base, config.seeds, folder)
-    ckpt = folder / "checkpoints"
-    resume = ckpt.is_dir() and bool(CheckpointStore(ckpt).steps())
-    summaries = JaxTrainer(configs, group_dir=folder, resume=resume).run()
+    summaries = JaxTrainer(configs, group_dir=folder, resume=has_checkpoint(folder)).run()
     stopped = summaries[0]["stopped"]
     if stopped:
         raise LearnedStopped(stopped, task.name)
