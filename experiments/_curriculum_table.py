@@ -18,7 +18,7 @@ from pathlib import Path
 from jaxcl.compare import comparison_markdown, paired_comparisons, run_strategies
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
-from jaxcl.metadata import write_metadata
+from jaxcl.metadata import run_metadata, write_metadata
 
 SMOKE = dict(
     budget_steps=200,
@@ -28,6 +28,17 @@ SMOKE = dict(
     score_episodes=2,
     maddpg={"hidden": (16, 16), "learning_starts": 64, "batch_size": 16},
 )
+
+
+def _finished(out: Path, strategy: str) -> dict:
+    """``out/<strategy>/summary.json`` of a finished strategy, or a SystemExit naming it."""
+    path = out / strategy / "summary.json"
+    if not path.is_file():
+        raise SystemExit(f"--report: {path} does not exist (the strategy has not finished)")
+    summary = json.loads(path.read_text())
+    if not summary.get("complete", True):
+        raise SystemExit(f"--report: {path} is not complete")
+    return summary
 
 
 def main(name, pool, strategies, defaults, doc):
@@ -73,6 +84,12 @@ def main(name, pool, strategies, defaults, doc):
         help="checkpoints kept per strategy",
     )
     ap.add_argument("--resume", action="store_true", help="continue every strategy's runs")
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="no training: rebuild table.md, paired.json and the figures from each strategy's "
+        "complete summary.json under --out (a finished table, or one exported to results/)",
+    )
     args = ap.parse_args()
     settings = dict(
         budget_steps=args.budget_steps,
@@ -92,8 +109,8 @@ def main(name, pool, strategies, defaults, doc):
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
-    summaries = []
-    for strategy in chosen:
+    summaries = [] if not args.report else [_finished(args.out, s) for s in chosen]
+    for strategy in [] if args.report else chosen:
         # --resume continues the strategies (seeds) that have checkpoints and starts the others
         # (jaxcl.compare.ComparisonConfig.resume), so one command picks a many-session table up.
         summaries += run_strategies(
@@ -118,6 +135,15 @@ def main(name, pool, strategies, defaults, doc):
     time_to_threshold_curves(
         {s["strategy"]: s for s in summaries}, args.out / "time_to_threshold.png"
     )
+    if args.report:  # keep the training programs' provenance (and an export record); add ours
+        meta_path = args.out / "metadata.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        meta["report"] = run_metadata(
+            strategies=chosen, note="table, paired differences and figures rebuilt, no training"
+        )
+        meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+        print(table)
+        return
     write_metadata(
         args.out / "metadata.json",
         experiment=name,

@@ -13,6 +13,8 @@ copied ``metadata.json`` under ``"export"``.
 
     python experiments/export_results.py runs/table3_strong experiments/results/table3_spread_strong
     python experiments/export_results.py SRC DEST --every 40 --partial   # strategies done so far
+    python experiments/export_results.py runs/hard_a runs/hard_b DEST    # seeds split over 2 programs
+    python experiments/table3_spread_hard.py --report --out DEST          # then its table and figures
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from jaxcl.compare import summarize_run
+from jaxcl.compare import merge_summaries, summarize_run
 from jaxcl.training.runlog import read_jsonl, thin_records
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,34 +58,68 @@ def _write_gz(path: Path, records) -> None:
         f.write(text)
 
 
-def export(src: Path, dest: Path, every: int, partial: bool, note: str | None = None) -> dict:
-    """Copies ``src`` to ``dest`` (see the module docstring); returns the ``export`` record."""
-    strategies = sorted(p.parent.name for p in src.glob("*/summary.json"))
-    started = sorted(p.parent.name for p in src.glob("*/checkpoints"))
-    missing = [s for s in started if s not in strategies]
-    if missing and not partial:
-        raise SystemExit(f"{src}: strategies {missing} have no summary.json yet (use --partial)")
-    if not strategies:
-        raise SystemExit(f"{src}: no strategy has a summary.json")
+def _summaries(srcs: list[Path], partial: bool) -> dict[str, tuple[dict, dict[int, Path]]]:
+    """Per strategy: its summary (merged over ``srcs`` that ran disjoint seeds of it) and the
+    folder holding each seed's run."""
+    found: dict[str, list[tuple[dict, Path]]] = {}
+    for src in srcs:
+        done = sorted(p.parent.name for p in src.glob("*/summary.json"))
+        missing = [s for s in _started(src) if s not in done]
+        if missing and not partial:
+            raise SystemExit(
+                f"{src}: strategies {missing} have no summary.json yet (use --partial)"
+            )
+        for s in done:
+            found.setdefault(s, []).append(
+                (json.loads((src / s / "summary.json").read_text()), src)
+            )
+    if not found:
+        raise SystemExit(f"{', '.join(map(str, srcs))}: no strategy has a summary.json")
+    out = {}
+    for strategy, parts in sorted(found.items()):
+        try:
+            summary = parts[0][0] if len(parts) == 1 else merge_summaries([p for p, _ in parts])
+        except ValueError as e:
+            raise SystemExit(f"{strategy}: the runs cannot be merged: {e}") from None
+        out[strategy] = summary, {seed: src / strategy for p, src in parts for seed in p["seeds"]}
+    return out
+
+
+def _started(src: Path) -> list[str]:
+    return [p.parent.name for p in sorted(src.glob("*/checkpoints"))]
+
+
+def export(
+    src: Path | list[Path], dest: Path, every: int, partial: bool, note: str | None = None
+) -> dict:
+    """Copies ``src`` to ``dest`` (see the module docstring); returns the ``export`` record.
+    Several ``src`` folders that ran disjoint seeds of the same table (one program per core) are
+    merged: each strategy's summaries by :func:`jaxcl.compare.merge_summaries`, its seeds side by
+    side; tables and figures then come from ``--report`` on ``dest``."""
+    srcs = [src] if isinstance(src, Path) else list(src)
+    found = _summaries(srcs, partial)
+    strategies = list(found)
+    unfinished = any(not (p / s / "summary.json").is_file() for p in srcs for s in _started(p))
+    src = srcs[0]
     dest.mkdir(parents=True, exist_ok=True)
+    whole = len(srcs) == 1 and not partial  # one program's table, figures and metadata fit
     for name in ("table.md", "paired.json"):
-        if (src / name).is_file() and not partial:
+        if (src / name).is_file() and whole:
             shutil.copyfile(src / name, dest / name)
     for png in src.glob("*.png"):
-        if not partial:
+        if whole:
             shutil.copyfile(png, dest / png.name)
     before = after = 0
-    for strategy in strategies:
-        s_src, s_dest = src / strategy, dest / strategy
+    for strategy, (summary, seed_dirs) in found.items():
+        s_src, s_dest = seed_dirs[summary["seeds"][0]], dest / strategy
         s_dest.mkdir(exist_ok=True)
-        summary = json.loads((s_src / "summary.json").read_text())
         _write_json(s_dest / "summary.json", summary)
         if (s_src / "pool_scores.json").is_file():
             _write_json(
                 s_dest / "pool_scores.json", json.loads((s_src / "pool_scores.json").read_text())
             )
         for seed in summary["seeds"]:
-            r_src, r_dest = s_src / f"seed{seed}", s_dest / f"seed{seed}"
+            r_src, r_dest = seed_dirs[seed] / f"seed{seed}", s_dest / f"seed{seed}"
             r_dest.mkdir(exist_ok=True)
             for js in sorted(r_src.glob("*.json")):  # config.json, final_evaluation.json
                 _write_json(r_dest / js.name, json.loads(js.read_text()))
@@ -105,16 +141,19 @@ def export(src: Path, dest: Path, every: int, partial: bool, note: str | None = 
                     f"{strategy}/seed{seed}: the thinned log's summary differs from the full log's"
                 )
     record = {
-        "from": relative(str(src.resolve())),
+        "from": relative([str(p.resolve()) for p in srcs] if len(srcs) > 1 else str(src.resolve())),
         "thinned_every": every,
         "records": {"full": before, "kept": after},
         "strategies": strategies,
-        "partial": bool(missing) or partial,
+        "partial": partial or unfinished,
         "checked": "jaxcl.compare.summarize_run equal on the thinned and the full log, every seed",
         **({"note": note} if note else {}),
     }
-    meta_path = src / "metadata.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() and not partial else {}
+    metas = [
+        json.loads((p / "metadata.json").read_text()) if (p / "metadata.json").is_file() else {}
+        for p in srcs
+    ]
+    meta = metas[0] if whole else {"programs": metas} if len(srcs) > 1 and not partial else {}
     _write_json(dest / "metadata.json", {**meta, "export": record})
     return record
 
@@ -123,8 +162,14 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("src", type=Path, help="the table's --out folder (runs/...)")
-    ap.add_argument("dest", type=Path, help="experiments/results/<name>")
+    ap.add_argument(
+        "paths",
+        type=Path,
+        nargs="+",
+        metavar="SRC... DEST",
+        help="the table's --out folder(s) (runs/...; several = disjoint seeds, merged), then "
+        "experiments/results/<name>",
+    )
     ap.add_argument("--every", type=int, default=40, help="keep every k-th episode/update record")
     ap.add_argument(
         "--partial",
@@ -133,7 +178,10 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--note", help="recorded with the export (e.g. which code ran the table)")
     args = ap.parse_args(argv)
-    record = export(args.src, args.dest, args.every, args.partial, args.note)
+    if len(args.paths) < 2:
+        ap.error("give at least one SRC and the DEST")
+    *srcs, dest = args.paths
+    record = export(srcs, dest, args.every, args.partial, args.note)
     print(json.dumps(record, indent=2), file=sys.stderr)
 
 

@@ -451,6 +451,53 @@ def aggregate(per_seed: Sequence[Mapping], budget_steps: int | None = None) -> d
     return out
 
 
+#: Summary fields that must agree before two seed groups of a strategy may be merged.
+SAME_PROTOCOL = (
+    "pool", "strategy", "backend", "order", "target", "budget_steps", "threshold", "preset",
+    "maddpg_overrides", "timeout_steps_to_target",
+)  # fmt: skip
+
+
+def merge_summaries(summaries: Sequence[Mapping]) -> dict:
+    """One strategy's ``summary.json`` from several programs that ran disjoint seeds of it
+    (e.g. seeds 0–2 and 3–4 on the two cores): the per-seed rows in seed order, the aggregate
+    recomputed over all of them, ``wall_s`` summed (each program's wall) and ``merged_from``
+    counting the parts.
+
+    Each seed's run depends only on its own seed (its keys come from ``seed`` and the
+    scheduler's seed), so splitting the seeds over programs changes no seed's computation.
+
+    Raises:
+        ValueError: a part is incomplete, the parts differ in a :data:`SAME_PROTOCOL` field or in
+            the scheduler apart from its seed (named), or two parts share a seed (named).
+    """
+    if not summaries:
+        raise ValueError("merge_summaries: no summaries given")
+    first = summaries[0]
+    for i, s in enumerate(summaries):
+        if not s.get("complete", True):  # older summaries have no flag; incomplete ones say so
+            raise ValueError(f"summary {i} ({s.get('strategy')}): not complete")
+        for key in SAME_PROTOCOL:
+            if s.get(key) != first.get(key):
+                raise ValueError(f"summary {i}: {key} {s.get(key)!r} != {first.get(key)!r}")
+        sched = {k: v for k, v in (s.get("scheduler") or {}).items() if k != "seed"}
+        if sched != {k: v for k, v in (first.get("scheduler") or {}).items() if k != "seed"}:
+            raise ValueError(f"summary {i}: scheduler {s.get('scheduler')} differs")
+    seeds = [seed for s in summaries for seed in s["seeds"]]
+    dup = sorted({seed for seed in seeds if seeds.count(seed) > 1})
+    if dup:
+        raise ValueError(f"seeds {dup} appear in more than one summary")
+    per_seed = sorted((r for s in summaries for r in s["per_seed"]), key=lambda r: r["seed"])
+    return {
+        **first,
+        "seeds": sorted(seeds),
+        "per_seed": per_seed,
+        "aggregate": aggregate(per_seed, budget_steps=first["budget_steps"]),
+        "wall_s": float(sum(s.get("wall_s") or 0.0 for s in summaries)),
+        "merged_from": len(summaries),
+    }
+
+
 def _clean(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
@@ -469,6 +516,7 @@ __all__ = [
     "comparison_markdown",
     "comparison_text",
     "mean_ci",
+    "merge_summaries",
     "paired_comparisons",
     "pool_scores",
     "rate_ci",

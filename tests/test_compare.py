@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from jaxcl.compare import (
     comparison_markdown,
     comparison_text,
     mean_ci,
+    merge_summaries,
     paired_comparisons,
     run_comparison,
     seed_progress,
@@ -20,6 +22,8 @@ from jaxcl.compare import (
 )
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.intervals import rate_ci, wilson_interval
+
+COMMITTED = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax"
 
 POOL = """
 name = "tinypool"
@@ -433,3 +437,30 @@ def test_resume_continues_what_has_a_checkpoint_and_starts_the_rest(tmp_path, mo
     assert seen == [False, True, False]
     assert not any(r["complete"] for r in (fresh, started, empty))
     assert cmp.has_checkpoint(tmp_path / "b") and not cmp.has_checkpoint(tmp_path / "c")
+
+
+def test_merging_seed_groups_gives_the_one_program_summary():
+    # A committed 5-seed strategy split into the groups two programs would run (seeds 0-2, 3-4).
+    whole = json.loads((COMMITTED / "complexity" / "summary.json").read_text())
+
+    def part(seeds):
+        rows = [r for r in whole["per_seed"] if r["seed"] in seeds]
+        return {**whole, "seeds": list(seeds), "per_seed": rows, "wall_s": 10.0,
+                "aggregate": aggregate(rows, budget_steps=whole["budget_steps"])}  # fmt: skip
+
+    a, b = part([3, 4]), part([0, 1, 2])
+    merged = merge_summaries([a, b])
+    assert merged["seeds"] == whole["seeds"] and merged["merged_from"] == 2
+    assert [r["seed"] for r in merged["per_seed"]] == whole["seeds"]
+    assert merged["aggregate"] == aggregate(whole["per_seed"], budget_steps=whole["budget_steps"])
+    assert merged["wall_s"] == 20.0
+    with pytest.raises(ValueError, match=r"seeds \[3\]"):
+        merge_summaries([a, part([3])])
+    with pytest.raises(ValueError, match="summary 1: budget_steps"):
+        merge_summaries([a, {**b, "budget_steps": 1}])
+    with pytest.raises(ValueError, match="scheduler"):
+        merge_summaries([a, {**b, "scheduler": {**b["scheduler"], "window": 3}}])
+    with pytest.raises(ValueError, match="not complete"):
+        merge_summaries([a, {**b, "complete": False}])
+    # The scheduler's seed may differ between parts (it is each run's own seed).
+    assert merge_summaries([a, {**b, "scheduler": {**b["scheduler"], "seed": 7}}])["seeds"]

@@ -3,11 +3,12 @@
 import gzip
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 import pytest
 
-from jaxcl.compare import summarize_run
+from jaxcl.compare import aggregate, summarize_run
 
 SRC = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax"
 
@@ -87,3 +88,28 @@ def test_export_refuses_an_unfinished_strategy_unless_partial(tmp_path):
     record = mod.export(src, tmp_path / "out", every=10, partial=True)
     assert record["partial"] and record["strategies"] == ["complexity"]
     assert not (tmp_path / "out" / "table.md").exists()
+
+
+def test_export_merges_programs_that_ran_disjoint_seeds(tmp_path):
+    mod = _module()
+    src, summary = _one_strategy_folder(tmp_path)  # seeds 0 and 1
+    other = tmp_path / "runs" / "t3b"
+    (other / "complexity").mkdir(parents=True)
+    shutil.move(src / "complexity" / "seed1", other / "complexity" / "seed1")
+    for folder, k in ((src, 0), (other, 1)):
+        part = {**summary, "seeds": [k], "per_seed": [summary["per_seed"][k]]}
+        (folder / "complexity" / "summary.json").write_text(json.dumps(part))
+    (other / "metadata.json").write_text(json.dumps({"argv": ["b"]}))
+    dest = tmp_path / "results" / "t3"
+    record = mod.export([other, src], dest, every=10, partial=False)
+    merged = json.loads((dest / "complexity" / "summary.json").read_text())
+    assert merged["seeds"] == [0, 1] and merged["merged_from"] == 2
+    assert merged["aggregate"] == json.loads(json.dumps(aggregate(
+        summary["per_seed"], budget_steps=summary["budget_steps"])))  # fmt: skip
+    assert all((dest / "complexity" / f"seed{k}" / "metrics.jsonl.gz").is_file() for k in (0, 1))
+    assert len(record["from"]) == 2 and not record["partial"]
+    meta = json.loads((dest / "metadata.json").read_text())
+    assert [m["argv"][0] for m in meta["programs"]] == ["b", "experiments/table3_spread.py"]
+    assert not (dest / "table.md").exists()  # a per-program table; --report rebuilds it
+    with pytest.raises(SystemExit, match="complexity: the runs cannot be merged: seeds"):
+        mod.export([src, src], tmp_path / "out2", every=10, partial=False)

@@ -1,0 +1,46 @@
+"""experiments/_curriculum_table.py --report: a finished table is rebuilt from its summaries."""
+
+import json
+import runpy
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+EXPERIMENTS = Path(__file__).parents[1] / "experiments"
+COMMITTED = EXPERIMENTS / "results" / "table3_spread_jax"
+
+
+def _report(monkeypatch, out, *extra):
+    monkeypatch.setattr(sys, "argv", ["table3_spread.py", "--report", "--out", str(out), *extra])
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    runpy.run_path(str(EXPERIMENTS / "table3_spread.py"), run_name="__main__")
+
+
+def test_report_rebuilds_the_table_without_training(tmp_path, monkeypatch):
+    out = tmp_path / "t3"
+    shutil.copytree(COMMITTED, out, ignore=shutil.ignore_patterns("*.png", "table.md"))
+    before = json.loads((out / "metadata.json").read_text())
+    _report(monkeypatch, out, "--strategies", "complexity,target")
+    table = (out / "table.md").read_text()
+    assert "| complexity | -20.80 [-22.80, -18.81]" in table  # the committed summary's numbers
+    assert "| target | -18.88" in table and "| random |" not in table
+    paired = json.loads((out / "paired.json").read_text())
+    assert [p["strategy"] for p in paired] == ["target"] and paired[0]["n_pairs"] == 5
+    assert (out / "time_to_threshold.png").is_file()
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["argv"] == before["argv"]  # the training programs' provenance is kept
+    assert meta["report"]["strategies"] == ["complexity", "target"]
+    assert not any(out.glob("*/checkpoints"))  # nothing was trained
+
+
+def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):
+    out = tmp_path / "t3"
+    shutil.copytree(COMMITTED / "complexity", out / "complexity")
+    with pytest.raises(SystemExit, match="target"):
+        _report(monkeypatch, out, "--strategies", "complexity,target")
+    summary = json.loads((out / "complexity" / "summary.json").read_text())
+    (out / "complexity" / "summary.json").write_text(json.dumps({**summary, "complete": False}))
+    with pytest.raises(SystemExit, match="not complete"):
+        _report(monkeypatch, out, "--strategies", "complexity")
