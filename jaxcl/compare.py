@@ -464,8 +464,11 @@ def merge_summaries(summaries: Sequence[Mapping]) -> dict:
     recomputed over all of them, ``wall_s`` summed (each program's wall) and ``merged_from``
     counting the parts.
 
-    Each seed's run depends only on its own seed (its keys come from ``seed`` and the
-    scheduler's seed), so splitting the seeds over programs changes no seed's computation.
+    Each seed's keys come from its own ``seed`` (and the scheduler's seed), so a seed draws the
+    same randomness in any group; only the floating-point rounding of the batched (vmapped)
+    arithmetic depends on the group size (checked: seed 2 alone vs in a group of 3 first differs
+    in the 7th digit of a critic loss). Split seeds are samples of the same protocol, not
+    bit-identical copies of a one-program run.
 
     Raises:
         ValueError: a part is incomplete, the parts differ in a :data:`SAME_PROTOCOL` field or in
