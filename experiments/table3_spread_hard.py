@@ -8,6 +8,12 @@ protocol (1M env steps per seed, the paper's timeout 300, window 20, the target 
 task evaluated every 400 episodes on 20 episodes, each seed's final policy on 500 episodes
 against the ceilings) at 5 seeds; --resume continues it from its checkpoints.
 
+`parameter` is not in the default strategies: on this pool C rises with N (pool scores 0, 0.10,
+0.16, 0.35, 0.52), so the agent-count order is the complexity order, and a sequential strategy's
+runs depend only on its order and seeds. Checked on a 600-step, 3-seed smoke run of both on this
+pool: every seed's metrics.jsonl and summary row are identical apart from wall times. Its row
+would be complexity's, at 5M seed-steps (~4 h of one core); `--strategies` can still add it.
+
     python experiments/table3_spread_hard.py --out runs/table3_hard --resume
 """
 
@@ -19,7 +25,7 @@ if __name__ == "__main__":
     main(
         "table3_spread_hard",
         "spread-curriculum-hard",
-        ["complexity", "parameter", "random", "reverse", "target"],
+        ["complexity", "random", "reverse", "target"]  # parameter: see above,
         dict(seeds=(0, 1, 2, 3, 4), preset="strong", **TABLE3_PROTOCOL),
         __doc__,
     )
