@@ -25,7 +25,7 @@ if __name__ == "__main__":
     main(
         "table3_spread_hard",
         "spread-curriculum-hard",
-        ["complexity", "random", "reverse", "target"]  # parameter: see above,
+        ["complexity", "random", "reverse", "target"],  # parameter: see the docstring
         dict(seeds=(0, 1, 2, 3, 4), preset="strong", **TABLE3_PROTOCOL),
         __doc__,
     )
