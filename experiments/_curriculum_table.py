@@ -109,8 +109,11 @@ def main(name, pool, strategies, defaults, doc):
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
-    summaries = [] if not args.report else [_finished(args.out, s) for s in chosen]
-    for strategy in [] if args.report else chosen:
+    if args.report:
+        summaries, to_train = [_finished(args.out, s) for s in chosen], []
+    else:
+        summaries, to_train = [], chosen
+    for strategy in to_train:
         # --resume continues the strategies (seeds) that have checkpoints and starts the others
         # (jaxcl.compare.ComparisonConfig.resume), so one command picks a many-session table up.
         summaries += run_strategies(

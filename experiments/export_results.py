@@ -1,7 +1,8 @@
 """Copies a curriculum table's run folder (``runs/...``) into ``experiments/results/`` for committing.
 
 A 10-seed, 1M-step strategy writes ~4.5 MB of gzipped log per seed, too much to commit for a
-5-strategy table. This copies every summary, table, figure, config and final evaluation, and writes
+5-strategy table. This copies every summary, config and final evaluation (and, from one finished
+program, its table and figures), and writes
 each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records`
 (every evaluation, advance and resume record; every ``--every``-th episode and update record, the
 ends of each task's stretch and the last).
@@ -10,6 +11,14 @@ the same per-seed result on the copy as on the full log, and stops with the seed
 Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
 ``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
 copied ``metadata.json`` under ``"export"``.
+
+Several SRC folders are programs that ran disjoint seeds of one table (one per core): each
+strategy's summaries are merged (:func:`jaxcl.compare.merge_summaries`), every seed's
+``config.json`` and final evaluation must agree apart from the seed, and a strategy finished in
+some folders but not all stops the export (``--partial`` exports it as it is, with the seeds it
+has: the ``"seeds"`` of the export record). Their per-program tables and figures are not copied;
+``--report`` on DEST rebuilds them, and each program's ``metadata.json`` is kept under
+``"programs"``.
 
     python experiments/export_results.py runs/table3_strong experiments/results/table3_spread_strong
     python experiments/export_results.py SRC DEST --every 40 --partial   # strategies done so far
@@ -58,6 +67,37 @@ def _write_gz(path: Path, records) -> None:
         f.write(text)
 
 
+#: config.json keys that differ between the seeds of one protocol.
+PER_SEED = ("seed", "out", "progress")
+
+
+def _protocol(config: dict) -> dict:
+    sched = {k: v for k, v in config.get("scheduler", {}).items() if k != "seed"}
+    return {**{k: v for k, v in config.items() if k not in PER_SEED}, "scheduler": sched}
+
+
+def _check_same_runs(strategy: str, seed_dirs: dict[int, Path]) -> None:
+    """Every seed of a merged strategy ran the same config and final evaluation, or SystemExit
+    naming the seed and the field."""
+    ref_seed, ref = None, None
+    for seed, folder in sorted(seed_dirs.items()):
+        run = folder / f"seed{seed}"
+        cfg = _protocol(json.loads((run / "config.json").read_text()))
+        fin = run / "final_evaluation.json"
+        if fin.is_file():
+            f = json.loads(fin.read_text())
+            cfg["final_evaluation"] = {k: f.get(k) for k in ("episodes", "seed", "policy")}
+        if ref is None:
+            ref_seed, ref = seed, cfg
+            continue
+        for key in sorted(set(cfg) | set(ref)):
+            if cfg.get(key) != ref.get(key):
+                raise SystemExit(
+                    f"{strategy}: {run} differs from seed {ref_seed} in {key!r}: "
+                    f"{cfg.get(key)!r} != {ref.get(key)!r}; the runs cannot be merged"
+                )
+
+
 def _summaries(srcs: list[Path], partial: bool) -> dict[str, tuple[dict, dict[int, Path]]]:
     """Per strategy: its summary (merged over ``srcs`` that ran disjoint seeds of it) and the
     folder holding each seed's run."""
@@ -77,11 +117,25 @@ def _summaries(srcs: list[Path], partial: bool) -> dict[str, tuple[dict, dict[in
         raise SystemExit(f"{', '.join(map(str, srcs))}: no strategy has a summary.json")
     out = {}
     for strategy, parts in sorted(found.items()):
-        try:
-            summary = parts[0][0] if len(parts) == 1 else merge_summaries([p for p, _ in parts])
-        except ValueError as e:
-            raise SystemExit(f"{strategy}: the runs cannot be merged: {e}") from None
-        out[strategy] = summary, {seed: src / strategy for p, src in parts for seed in p["seeds"]}
+        absent = [str(src) for src in srcs if src not in [f for _, f in parts]]
+        if absent and not partial:
+            raise SystemExit(
+                f"{strategy}: finished in {[str(f) for _, f in parts]} but not in {absent}, so "
+                "its seeds would be incomplete (use --partial to export it as it is)"
+            )
+        seed_dirs = {seed: src / strategy for p, src in parts for seed in p["seeds"]}
+        if len(parts) == 1:
+            summary = parts[0][0]
+        else:
+            try:
+                summary = merge_summaries([p for p, _ in parts])
+            except ValueError as e:
+                folders = ", ".join(f"{i}: {f}" for i, (_, f) in enumerate(parts))
+                raise SystemExit(
+                    f"{strategy}: the runs cannot be merged: {e} (summaries {folders})"
+                ) from None
+            _check_same_runs(strategy, seed_dirs)
+        out[strategy] = summary, seed_dirs
     return out
 
 
@@ -90,16 +144,17 @@ def _started(src: Path) -> list[str]:
 
 
 def export(
-    src: Path | list[Path], dest: Path, every: int, partial: bool, note: str | None = None
+    src: Path | str | list[Path], dest: Path, every: int, partial: bool, note: str | None = None
 ) -> dict:
     """Copies ``src`` to ``dest`` (see the module docstring); returns the ``export`` record.
     Several ``src`` folders that ran disjoint seeds of the same table (one program per core) are
-    merged: each strategy's summaries by :func:`jaxcl.compare.merge_summaries`, its seeds side by
-    side; tables and figures then come from ``--report`` on ``dest``."""
-    srcs = [src] if isinstance(src, Path) else list(src)
+    merged: each strategy's summaries by :func:`jaxcl.compare.merge_summaries` and each seed's
+    ``config.json`` and final evaluation checked equal apart from the seed; its seeds side by
+    side. Their tables and figures are per program and not copied: ``--report`` on ``dest``
+    rebuilds them."""
+    srcs = [Path(src)] if isinstance(src, str | Path) else [Path(p) for p in src]
     found = _summaries(srcs, partial)
     strategies = list(found)
-    unfinished = any(not (p / s / "summary.json").is_file() for p in srcs for s in _started(p))
     src = srcs[0]
     dest.mkdir(parents=True, exist_ok=True)
     whole = len(srcs) == 1 and not partial  # one program's table, figures and metadata fit
@@ -141,11 +196,12 @@ def export(
                     f"{strategy}/seed{seed}: the thinned log's summary differs from the full log's"
                 )
     record = {
-        "from": relative([str(p.resolve()) for p in srcs] if len(srcs) > 1 else str(src.resolve())),
+        "from": relative([str(p.resolve()) for p in srcs]),
         "thinned_every": every,
         "records": {"full": before, "kept": after},
         "strategies": strategies,
-        "partial": partial or unfinished,
+        "partial": partial,
+        "seeds": {name: summary["seeds"] for name, (summary, _) in found.items()},
         "checked": "jaxcl.compare.summarize_run equal on the thinned and the full log, every seed",
         **({"note": note} if note else {}),
     }
@@ -153,7 +209,12 @@ def export(
         json.loads((p / "metadata.json").read_text()) if (p / "metadata.json").is_file() else {}
         for p in srcs
     ]
-    meta = metas[0] if whole else {"programs": metas} if len(srcs) > 1 and not partial else {}
+    if whole:
+        meta = metas[0]
+    elif len(srcs) > 1:  # each program's own provenance
+        meta = {"programs": metas}
+    else:  # one program's partial table: its metadata.json belongs to a later program, if any
+        meta = {}
     _write_json(dest / "metadata.json", {**meta, "export": record})
     return record
 
@@ -163,13 +224,12 @@ def main(argv=None) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument(
-        "paths",
+        "src",
         type=Path,
         nargs="+",
-        metavar="SRC... DEST",
-        help="the table's --out folder(s) (runs/...; several = disjoint seeds, merged), then "
-        "experiments/results/<name>",
+        help="the table's --out folder (runs/...); several: programs that ran disjoint seeds",
     )
+    ap.add_argument("dest", type=Path, help="experiments/results/<name>")
     ap.add_argument("--every", type=int, default=40, help="keep every k-th episode/update record")
     ap.add_argument(
         "--partial",
@@ -178,10 +238,7 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--note", help="recorded with the export (e.g. which code ran the table)")
     args = ap.parse_args(argv)
-    if len(args.paths) < 2:
-        ap.error("give at least one SRC and the DEST")
-    *srcs, dest = args.paths
-    record = export(srcs, dest, args.every, args.partial, args.note)
+    record = export(args.src, args.dest, args.every, args.partial, args.note)
     print(json.dumps(record, indent=2), file=sys.stderr)
 
 

@@ -9,10 +9,12 @@ task evaluated every 400 episodes on 20 episodes, each seed's final policy on 50
 against the ceilings) at 5 seeds; --resume continues it from its checkpoints.
 
 `parameter` is not in the default strategies: on this pool C rises with N (pool scores 0, 0.10,
-0.16, 0.35, 0.52), so the agent-count order is the complexity order, and a sequential strategy's
-runs depend only on its order and seeds. Checked on a 600-step, 3-seed smoke run of both on this
-pool: every seed's metrics.jsonl and summary row are identical apart from wall times. Its row
-would be complexity's, at 5M seed-steps (~4 h of one core); `--strategies` can still add it.
+0.16, 0.35, 0.52), so the agent-count order is the complexity order. The two strategies differ
+only in how they sort the pool (only `random` samples tasks, only `target` skips the pool), so with
+the same order and seeds they are the same computation. Checked on a 600-step, 3-seed smoke run of
+both on this pool (timeout 6 episodes, so every seed walked all five tasks: 4 advances each):
+every seed's metrics.jsonl and summary row are identical apart from wall times. Its row would be
+complexity's, at 5M seed-steps (~4 h of one core); `--strategies` can still add it.
 
     python experiments/table3_spread_hard.py --out runs/table3_hard --resume
 """

@@ -454,7 +454,7 @@ def aggregate(per_seed: Sequence[Mapping], budget_steps: int | None = None) -> d
 #: Summary fields that must agree before two seed groups of a strategy may be merged.
 SAME_PROTOCOL = (
     "pool", "strategy", "backend", "order", "target", "budget_steps", "threshold", "preset",
-    "maddpg_overrides", "timeout_steps_to_target",
+    "maddpg_overrides", "timeout_steps_to_target", "complexity",
 )  # fmt: skip
 
 
@@ -469,6 +469,9 @@ def merge_summaries(summaries: Sequence[Mapping]) -> dict:
     arithmetic depends on the group size (checked: seed 2 alone vs in a group of 3 first differs
     in the 7th digit of a critic loss). Split seeds are samples of the same protocol, not
     bit-identical copies of a one-program run.
+
+    The summaries do not hold the evaluation grid or the final evaluation's size: the caller
+    checks those on the runs' ``config.json`` (``experiments/export_results.py`` does).
 
     Raises:
         ValueError: a part is incomplete, the parts differ in a :data:`SAME_PROTOCOL` field or in
@@ -491,14 +494,16 @@ def merge_summaries(summaries: Sequence[Mapping]) -> dict:
     if dup:
         raise ValueError(f"seeds {dup} appear in more than one summary")
     per_seed = sorted((r for s in summaries for r in s["per_seed"]), key=lambda r: r["seed"])
-    return {
-        **first,
-        "seeds": sorted(seeds),
-        "per_seed": per_seed,
-        "aggregate": aggregate(per_seed, budget_steps=first["budget_steps"]),
-        "wall_s": float(sum(s.get("wall_s") or 0.0 for s in summaries)),
-        "merged_from": len(summaries),
-    }
+    return _clean(
+        {
+            **first,
+            "seeds": sorted(seeds),
+            "per_seed": per_seed,
+            "aggregate": aggregate(per_seed, budget_steps=first["budget_steps"]),
+            "wall_s": float(sum(s.get("wall_s") or 0.0 for s in summaries)),
+            "merged_from": len(summaries),
+        }
+    )
 
 
 def _clean(obj):

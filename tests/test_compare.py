@@ -454,10 +454,15 @@ def test_merging_seed_groups_gives_the_one_program_summary():
     assert [r["seed"] for r in merged["per_seed"]] == whole["seeds"]
     assert merged["aggregate"] == aggregate(whole["per_seed"], budget_steps=whole["budget_steps"])
     assert merged["wall_s"] == 20.0
+    assert merged["per_seed"] == whole["per_seed"]
+    rest = {k: v for k, v in merged.items() if k not in ("aggregate", "wall_s", "merged_from")}
+    assert rest == {k: v for k, v in whole.items() if k not in ("aggregate", "wall_s")}
     with pytest.raises(ValueError, match=r"seeds \[3\]"):
         merge_summaries([a, part([3])])
     with pytest.raises(ValueError, match="summary 1: budget_steps"):
         merge_summaries([a, {**b, "budget_steps": 1}])
+    with pytest.raises(ValueError, match="summary 1: complexity"):  # the pool scored otherwise
+        merge_summaries([a, {**b, "complexity": {**b["complexity"], "spread-n1-m1-lr0.5": 0.5}}])
     with pytest.raises(ValueError, match="scheduler"):
         merge_summaries([a, {**b, "scheduler": {**b["scheduler"], "window": 3}}])
     with pytest.raises(ValueError, match="not complete"):

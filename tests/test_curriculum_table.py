@@ -22,6 +22,13 @@ def test_report_rebuilds_the_table_without_training(tmp_path, monkeypatch):
     out = tmp_path / "t3"
     shutil.copytree(COMMITTED, out, ignore=shutil.ignore_patterns("*.png", "table.md"))
     before = json.loads((out / "metadata.json").read_text())
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    import _curriculum_table
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("--report trained")
+
+    monkeypatch.setattr(_curriculum_table, "run_strategies", no_training)
     _report(monkeypatch, out, "--strategies", "complexity,target")
     table = (out / "table.md").read_text()
     assert "| complexity | -20.80 [-22.80, -18.81]" in table  # the committed summary's numbers
@@ -32,7 +39,6 @@ def test_report_rebuilds_the_table_without_training(tmp_path, monkeypatch):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["argv"] == before["argv"]  # the training programs' provenance is kept
     assert meta["report"]["strategies"] == ["complexity", "target"]
-    assert not any(out.glob("*/checkpoints"))  # nothing was trained
 
 
 def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):

@@ -90,9 +90,9 @@ def test_export_refuses_an_unfinished_strategy_unless_partial(tmp_path):
     assert not (tmp_path / "out" / "table.md").exists()
 
 
-def test_export_merges_programs_that_ran_disjoint_seeds(tmp_path):
-    mod = _module()
-    src, summary = _one_strategy_folder(tmp_path)  # seeds 0 and 1
+def _split(tmp_path):
+    """The two-seed strategy as two programs' folders: seed 0 in runs/t3, seed 1 in runs/t3b."""
+    src, summary = _one_strategy_folder(tmp_path)
     other = tmp_path / "runs" / "t3b"
     (other / "complexity").mkdir(parents=True)
     shutil.move(src / "complexity" / "seed1", other / "complexity" / "seed1")
@@ -100,16 +100,51 @@ def test_export_merges_programs_that_ran_disjoint_seeds(tmp_path):
         part = {**summary, "seeds": [k], "per_seed": [summary["per_seed"][k]]}
         (folder / "complexity" / "summary.json").write_text(json.dumps(part))
     (other / "metadata.json").write_text(json.dumps({"argv": ["b"]}))
+    return src, other, summary
+
+
+def test_export_merges_programs_that_ran_disjoint_seeds(tmp_path):
+    mod = _module()
+    src, other, summary = _split(tmp_path)
     dest = tmp_path / "results" / "t3"
     record = mod.export([other, src], dest, every=10, partial=False)
     merged = json.loads((dest / "complexity" / "summary.json").read_text())
     assert merged["seeds"] == [0, 1] and merged["merged_from"] == 2
+    assert merged["per_seed"] == summary["per_seed"]
     assert merged["aggregate"] == json.loads(json.dumps(aggregate(
         summary["per_seed"], budget_steps=summary["budget_steps"])))  # fmt: skip
     assert all((dest / "complexity" / f"seed{k}" / "metrics.jsonl.gz").is_file() for k in (0, 1))
-    assert len(record["from"]) == 2 and not record["partial"]
+    assert [Path(f).name for f in record["from"]] == ["t3b", "t3"]
+    assert record["seeds"] == {"complexity": [0, 1]}
+    assert not record["partial"]
     meta = json.loads((dest / "metadata.json").read_text())
     assert [m["argv"][0] for m in meta["programs"]] == ["b", "experiments/table3_spread.py"]
     assert not (dest / "table.md").exists()  # a per-program table; --report rebuilds it
     with pytest.raises(SystemExit, match="complexity: the runs cannot be merged: seeds"):
         mod.export([src, src], tmp_path / "out2", every=10, partial=False)
+
+
+def test_export_refuses_a_merge_of_runs_that_differ(tmp_path):
+    mod = _module()
+    src, other, _ = _split(tmp_path)
+    cfg_path = other / "complexity" / "seed1" / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg_path.write_text(json.dumps({**cfg, "eval_every": cfg["eval_every"] + 1}))
+    with pytest.raises(SystemExit, match="seed1 differs from seed 0 in 'eval_every'"):
+        mod.export([src, other], tmp_path / "out", every=10, partial=False)
+
+
+def test_export_refuses_a_strategy_missing_from_one_program_unless_partial(tmp_path):
+    mod = _module()
+    src, other, _ = _split(tmp_path)
+    target = json.loads((src / "complexity" / "summary.json").read_text())
+    (src / "target" / "seed0").mkdir(parents=True)
+    for f in ("config.json", "metrics.jsonl"):
+        shutil.copyfile(src / "complexity" / "seed0" / f, src / "target" / "seed0" / f)
+    (src / "target" / "summary.json").write_text(json.dumps({**target, "strategy": "target"}))
+    with pytest.raises(SystemExit, match=r"target: finished in .* but not in .*t3b"):
+        mod.export([src, other], tmp_path / "out", every=10, partial=False)
+    record = mod.export([src, other], tmp_path / "out", every=10, partial=True)
+    assert record["partial"] and record["seeds"] == {"complexity": [0, 1], "target": [0]}
+    assert [m["argv"][0] for m in json.loads((tmp_path / "out" / "metadata.json").read_text())[
+        "programs"]] == ["experiments/table3_spread.py", "b"]  # fmt: skip
