@@ -6,7 +6,10 @@ writes <out>/table.md (per strategy, then the paired differences complexity − 
 the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
 <out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
-stopped table up (strategies with checkpoints continue, the rest start).
+stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
+outputs from the strategies' finished summary.json without training (each passed through
+jaxcl.compare.resummarize, so an older summary is tabled with today's final-evaluation rows and
+interval methods).
 """
 
 import argparse
@@ -15,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxcl.compare import comparison_markdown, paired_comparisons, run_strategies
+from jaxcl.compare import comparison_markdown, paired_comparisons, resummarize, run_strategies
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
 from jaxcl.metadata import run_metadata, write_metadata
@@ -38,7 +41,7 @@ def _finished(out: Path, strategy: str) -> dict:
     summary = json.loads(path.read_text())
     if not summary.get("complete", True):
         raise SystemExit(f"--report: {path} is not complete")
-    return summary
+    return resummarize(summary)  # older summaries: final evaluation and interval methods of now
 
 
 def main(name, pool, strategies, defaults, doc):

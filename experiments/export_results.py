@@ -8,7 +8,8 @@ each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.
 ends of each task's stretch and the last).
 It then checks that :func:`jaxcl.compare.summarize_run` gives
 the same per-seed result on the copy as on the full log, and stops with the seed named if not.
-Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
+Each summary is passed through :func:`jaxcl.compare.resummarize` (final evaluation in the rows,
+today's interval methods). Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
 ``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
 copied ``metadata.json`` under ``"export"``.
 
@@ -36,7 +37,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from jaxcl.compare import merge_summaries, summarize_run
+from jaxcl.compare import merge_summaries, resummarize, summarize_run
 from jaxcl.training.runlog import read_jsonl, thin_records
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -168,7 +169,7 @@ def export(
     for strategy, (summary, seed_dirs) in found.items():
         s_src, s_dest = seed_dirs[summary["seeds"][0]], dest / strategy
         s_dest.mkdir(exist_ok=True)
-        _write_json(s_dest / "summary.json", summary)
+        _write_json(s_dest / "summary.json", resummarize(summary))
         if (s_src / "pool_scores.json").is_file():
             _write_json(
                 s_dest / "pool_scores.json", json.loads((s_src / "pool_scores.json").read_text())

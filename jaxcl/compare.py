@@ -5,8 +5,10 @@ their ``C``), trains one MADDPG run per seed through :func:`jaxcl.training.train
 environment-step budget, MADDPG config and scheduler for every strategy, evaluates on the target
 and on every pool task, and writes ``DIR/summary.json``:
 
-* per seed (:func:`summarize_run`, read back from the run's ``metrics.jsonl``): final target
-  return / success rate / package displacement (MultiWalker), env steps and episodes until the
+* per seed (:func:`summarize_run`, read back from the run's ``metrics.jsonl``; the final policy's
+  evaluation against the ceilings replaces the last training-time one where there is one,
+  :func:`use_final_evaluation`): final target return / success rate / package displacement
+  (MultiWalker), env steps and episodes until the
   target's evaluated success rate first exceeded the threshold (``null`` if never), the same
   time with its censoring for survival statistics (``time_to_threshold``: the budget when never,
   ``threshold_observed``), the area under the target-success curve (``target_auc``), completion
@@ -14,8 +16,9 @@ and on every pool task, and writes ``DIR/summary.json``:
   evaluation — strict ``>``, as the advance rule), how far the scheduler got through its order,
   and the advance events;
 * aggregated over seeds (:func:`aggregate`): mean, sample std (the "stability") and a 95 % CI
-  of each number — Wilson score for the rates (success, completion, progress: they stay in
-  [0, 1]), Student-t over seeds for the rest; each says which in ``"ci_method"``
+  of each number — for the rates (success, completion, progress: they stay in [0, 1]) the wider
+  of the pooled Wilson score interval and the seeds' Student-t interval, Student-t over seeds for
+  the rest; each says which in ``"ci_method"``
   (:mod:`jaxcl.intervals`); and the censored time to threshold: its Kaplan–Meier median with a
   Brookmeyer–Crowley CI, the number censored and the restricted mean
   (:func:`jaxcl.target_outcomes.strategy_outcomes`).
@@ -33,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import signal
 import threading
@@ -45,19 +47,23 @@ from pathlib import Path
 from typing import Any
 
 from jaxcl.compare_report import budget_warning, comparison_markdown, comparison_text, seed_progress
+from jaxcl.compare_summary import (
+    aggregate,
+    clean_json,
+    merge_summaries,
+    resummarize,
+    use_final_evaluation,
+)
 from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_tasks
 from jaxcl.curriculum import completion_rate as _completion_rate
 from jaxcl.evaluation import FINAL_EVAL_SEED, ceiling_rows, final_evaluation
 from jaxcl.intervals import mean_ci, rate_ci
-from jaxcl.target_outcomes import paired_comparisons, seed_outcomes, strategy_outcomes
+from jaxcl.target_outcomes import paired_comparisons, seed_outcomes
 from jaxcl.tasks import SpreadTask, load_suite
 from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
 from jaxcl.training.checkpoint import has_checkpoint
 from jaxcl.training.lock import FolderLock
 from jaxcl.validation.runner import ensure_writable_dir, score_tasks
-
-#: Per-seed numbers that are rates of Bernoulli outcomes (Wilson CI); the rest get a t CI.
-RATES = ("final_success", "completion_rate", "sequence_progress")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -310,7 +316,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
         final = final_evaluation(c.out, cfg.final_episodes, references=ceilings)
         row["final_evaluation"] = final
         row["gap_closed"] = None if final is None else final["gap_closed"]
-        per_seed.append(row)
+        per_seed.append(use_final_evaluation(row))
     summary = {
         "complete": True,
         "pool": suite.name,
@@ -332,7 +338,7 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
         "aggregate": aggregate(per_seed, budget_steps=cfg.budget_steps),
         "wall_s": time.perf_counter() - t0,
     }
-    (cfg.out / "summary.json").write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    (cfg.out / "summary.json").write_text(json.dumps(clean_json(summary), indent=2) + "\n")
     return summary
 
 
@@ -416,106 +422,6 @@ def timeout_steps_to_target(
     return int(sum(timeout * max_cycles[name] for name in order[:-1]))
 
 
-def aggregate(per_seed: Sequence[Mapping], budget_steps: int | None = None) -> dict:
-    """The mean and 95 % CI over seeds of each per-seed number; ``reached_threshold`` counts
-    seeds that got there.
-
-    Rates (:data:`RATES`) get :func:`~jaxcl.intervals.rate_ci` (Wilson, pooled over each seed's
-    ``trials``; clipped Student-t for rows without them), the rest
-    :func:`~jaxcl.intervals.mean_ci` (Student-t); each entry names its ``ci_method``.
-    ``final_return.std`` is the stability (std of the final return across seeds).
-    ``steps_to_threshold`` averages only the seeds that got there; the censored time to threshold
-    is in ``time_to_threshold_km`` (Kaplan–Meier median and CI), ``censored`` and
-    ``time_to_threshold_restricted`` (restricted mean up to ``budget_steps``, None without it),
-    with ``target_auc`` (:func:`jaxcl.target_outcomes.strategy_outcomes`).
-    """
-    keys = (
-        "final_return",
-        "final_success",
-        "gap_closed",
-        "final_displacement",
-        "steps_to_threshold",
-        "episodes_to_threshold",
-        "completion_rate",
-        "sequence_progress",
-    )
-    out = {
-        k: rate_ci([r.get(k) for r in per_seed], [(r.get("trials") or {}).get(k) for r in per_seed])
-        if k in RATES
-        else mean_ci([r.get(k) for r in per_seed])
-        for k in keys
-    }
-    out["reached_threshold"] = sum(row.get("steps_to_threshold") is not None for row in per_seed)
-    out["seeds"] = len(per_seed)
-    out.update(strategy_outcomes(per_seed, budget_steps))
-    return out
-
-
-#: Summary fields that must agree before two seed groups of a strategy may be merged.
-SAME_PROTOCOL = (
-    "pool", "strategy", "backend", "order", "target", "budget_steps", "threshold", "preset",
-    "maddpg_overrides", "timeout_steps_to_target", "complexity",
-)  # fmt: skip
-
-
-def merge_summaries(summaries: Sequence[Mapping]) -> dict:
-    """One strategy's ``summary.json`` from several programs that ran disjoint seeds of it
-    (e.g. seeds 0–2 and 3–4 on the two cores): the per-seed rows in seed order, the aggregate
-    recomputed over all of them, ``wall_s`` summed (each program's wall) and ``merged_from``
-    counting the parts.
-
-    Each seed's keys come from its own ``seed`` (and the scheduler's seed), so a seed draws the
-    same randomness in any group; only the floating-point rounding of the batched (vmapped)
-    arithmetic depends on the group size (checked: seed 2 alone vs in a group of 3 first differs
-    in the 7th digit of a critic loss). Split seeds are samples of the same protocol, not
-    bit-identical copies of a one-program run.
-
-    The summaries do not hold the evaluation grid or the final evaluation's size: the caller
-    checks those on the runs' ``config.json`` (``experiments/export_results.py`` does).
-
-    Raises:
-        ValueError: a part is incomplete, the parts differ in a :data:`SAME_PROTOCOL` field or in
-            the scheduler apart from its seed (named), or two parts share a seed (named).
-    """
-    if not summaries:
-        raise ValueError("merge_summaries: no summaries given")
-    first = summaries[0]
-    for i, s in enumerate(summaries):
-        if not s.get("complete", True):  # older summaries have no flag; incomplete ones say so
-            raise ValueError(f"summary {i} ({s.get('strategy')}): not complete")
-        for key in SAME_PROTOCOL:
-            if s.get(key) != first.get(key):
-                raise ValueError(f"summary {i}: {key} {s.get(key)!r} != {first.get(key)!r}")
-        sched = {k: v for k, v in (s.get("scheduler") or {}).items() if k != "seed"}
-        if sched != {k: v for k, v in (first.get("scheduler") or {}).items() if k != "seed"}:
-            raise ValueError(f"summary {i}: scheduler {s.get('scheduler')} differs")
-    seeds = [seed for s in summaries for seed in s["seeds"]]
-    dup = sorted({seed for seed in seeds if seeds.count(seed) > 1})
-    if dup:
-        raise ValueError(f"seeds {dup} appear in more than one summary")
-    per_seed = sorted((r for s in summaries for r in s["per_seed"]), key=lambda r: r["seed"])
-    return _clean(
-        {
-            **first,
-            "seeds": sorted(seeds),
-            "per_seed": per_seed,
-            "aggregate": aggregate(per_seed, budget_steps=first["budget_steps"]),
-            "wall_s": float(sum(s.get("wall_s") or 0.0 for s in summaries)),
-            "merged_from": len(summaries),
-        }
-    )
-
-
-def _clean(obj):
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Mapping):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 __all__ = [
     "STRATEGIES",
     "ComparisonConfig",
@@ -525,6 +431,7 @@ __all__ = [
     "comparison_text",
     "mean_ci",
     "merge_summaries",
+    "resummarize",
     "paired_comparisons",
     "pool_scores",
     "rate_ci",
@@ -533,6 +440,7 @@ __all__ = [
     "seed_progress",
     "summarize_run",
     "timeout_steps_to_target",
+    "use_final_evaluation",
 ]
 
 

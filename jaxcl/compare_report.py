@@ -108,7 +108,9 @@ OUTCOMES_NOTE = (
     "threshold; a seed that never does is censored at the budget, and the median is the "
     "Kaplan–Meier one with a Brookmeyer–Crowley 95 % CI (Greenwood variance, log-log band; "
     "'> N': beyond the longest follow-up). AUC: area under the target-success curve over the "
-    "budget / budget."
+    "budget / budget. Final target return and success: each seed's final policy on the final "
+    "evaluation's episodes (the ceilings' spawns) where the run has one, else its last "
+    "evaluation during training."
 )
 
 

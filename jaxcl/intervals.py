@@ -6,14 +6,20 @@ Two methods, and every interval says which one made it (``"ci_method"``):
   values, for unbounded numbers (returns, env steps, package displacement). With 2 seeds the
   t multiplier is 12.7, so these intervals are wide; they are not clipped, because a return has
   no fixed range.
-* :func:`rate_ci` — ``"wilson"``: for a rate that is a mean of Bernoulli outcomes (a success rate
-  over evaluation episodes, a completion rate over pool tasks), the Wilson score interval of the
-  outcomes pooled over seeds (``successes = sum_s rate_s * trials_s``, ``n = sum_s trials_s``;
-  Wilson 1927, eq. ``(p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n)``). It always lies in
-  ``[0, 1]``, also at 0 or 1 successes and with one seed. Pooling treats the seeds' outcomes as
-  independent draws, so it does not widen for seed-to-seed spread; when the trial counts are
-  unknown (old summaries) the Student-t interval is used, clipped to ``[0, 1]``
-  (``"student-t, clipped to [0, 1]"``).
+* :func:`rate_ci` — ``"wilson"`` and its envelope with the seeds' spread: for a rate that is a
+  mean of Bernoulli outcomes (a success rate over evaluation episodes, a completion rate over pool
+  tasks), the Wilson score interval of the outcomes pooled over seeds (``successes = sum_s rate_s
+  * trials_s``, ``n = sum_s trials_s``; Wilson 1927, eq. ``(p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²))
+  / (1 + z²/n)``). It always lies in ``[0, 1]``, also at 0 or 1 successes and with one seed.
+  Pooling treats the seeds' outcomes as independent draws, so alone it does not widen for seed-to-
+  seed spread (10 seeds whose 500-episode success rates run from 0.34 to 0.76 pool to 5000 trials
+  and a ±0.014 interval). So with two or more seeds the interval is the wider envelope of the
+  pooled Wilson interval and the Student-t interval of the per-seed rates, clipped to ``[0, 1]``
+  (``"wider of wilson (pooled trials) and student-t over seeds, clipped to [0, 1]"``; both
+  intervals are kept, ``"ci95_wilson"`` and ``"ci95_seeds"``): the seed is the experimental unit,
+  and the Wilson part keeps an interval when every seed scores the same. When the trial counts are
+  unknown (old summaries) the Student-t interval alone is used, clipped (``"student-t, clipped to
+  [0, 1]"``).
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ T975 = (
     2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
     2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
 )  # fmt: skip
+
+#: ``ci_method`` of a rate over two or more seeds with known trial counts (:func:`rate_ci`).
+RATE_ENVELOPE = "wider of wilson (pooled trials) and student-t over seeds, clipped to [0, 1]"
 
 #: Standard-normal 0.975 quantile.
 Z975 = 1.959963984540054
@@ -95,8 +104,9 @@ def rate_ci(rates: Sequence[float | None], trials: Sequence[int | None]) -> dict
             unknown, which switches the whole interval to the clipped Student-t fallback.
 
     Returns:
-        :func:`mean_ci`'s keys; ``ci_method`` ``"wilson"`` (with ``"trials"``, the pooled count)
-        or ``"student-t, clipped to [0, 1]"``.
+        :func:`mean_ci`'s keys; ``ci_method`` ``"wilson"`` (one seed), :data:`RATE_ENVELOPE`
+        (two or more, with ``"ci95_wilson"`` and ``"ci95_seeds"``) — both with ``"trials"``, the
+        pooled count — or ``"student-t, clipped to [0, 1]"`` (trial counts unknown).
     """
     pairs = [(r, t) for r, t in zip(rates, trials, strict=True) if r is not None]
     out = mean_ci([r for r, _ in pairs])
@@ -109,7 +119,18 @@ def rate_ci(rates: Sequence[float | None], trials: Sequence[int | None]) -> dict
         return {**out, "ci_method": "student-t, clipped to [0, 1]"}
     n = int(sum(t for _, t in pairs))
     successes = min(float(n), max(0.0, sum(r * t for r, t in pairs)))
-    return {**out, "ci95": list(wilson_interval(successes, n)), "ci_method": "wilson", "trials": n}
+    wilson = list(wilson_interval(successes, n))
+    if len(pairs) == 1:
+        return {**out, "ci95": wilson, "ci_method": "wilson", "trials": n}
+    seeds = [max(0.0, out["ci95"][0]), min(1.0, out["ci95"][1])]
+    return {
+        **out,
+        "ci95": [min(wilson[0], seeds[0]), max(wilson[1], seeds[1])],
+        "ci95_wilson": wilson,
+        "ci95_seeds": seeds,
+        "ci_method": RATE_ENVELOPE,
+        "trials": n,
+    }
 
 
-__all__ = ["T975", "Z975", "mean_ci", "rate_ci", "wilson_interval"]
+__all__ = ["RATE_ENVELOPE", "T975", "Z975", "mean_ci", "rate_ci", "wilson_interval"]

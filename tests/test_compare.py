@@ -16,12 +16,14 @@ from jaxcl.compare import (
     mean_ci,
     merge_summaries,
     paired_comparisons,
+    resummarize,
     run_comparison,
     seed_progress,
     summarize_run,
+    use_final_evaluation,
 )
 from jaxcl.curriculum import SchedulerConfig
-from jaxcl.intervals import rate_ci, wilson_interval
+from jaxcl.intervals import RATE_ENVELOPE, rate_ci, wilson_interval
 
 COMMITTED = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax"
 
@@ -290,7 +292,9 @@ def test_tiny_comparison_end_to_end(tmp_path, backend):
     assert saved["timeout_steps_to_target"] == 64
     text = comparison_text(saved)
     assert "seed 0: task 3 of 3 (p-n2-m2)" in text and "cannot reach" not in text
-    assert saved["aggregate"]["final_success"]["ci_method"] == "wilson"
+    assert saved["aggregate"]["final_success"]["ci_method"] == (
+        RATE_ENVELOPE if len(seeds) > 1 else "wilson"
+    )
     # The censored time to threshold: budget 120 when never crossed.
     assert seed0["time_to_threshold"] == (seed0["steps_to_threshold"] or 120)
     assert seed0["threshold_observed"] == (seed0["steps_to_threshold"] is not None)
@@ -331,12 +335,15 @@ def test_wilson_interval_by_hand():
 
 def test_rate_intervals_stay_inside_0_1():
     # Two seeds with completion 0 and 0.5 over 6 pool tasks: a t-interval is
-    # 0.25 +- 12.706 * 0.354 / sqrt(2) = [-2.93, 3.43]; Wilson of 3 successes in 12 is not.
+    # 0.25 +- 12.706 * 0.354 / sqrt(2) = [-2.93, 3.43], clipped to [0, 1]; Wilson of 3 in 12 is
+    # inside it, so the envelope is the clipped seed interval.
     out = rate_ci([0.0, 0.5], [6, 6])
-    assert out["mean"] == 0.25 and out["ci_method"] == "wilson" and out["trials"] == 12
-    lo, hi = out["ci95"]
-    assert 0.0 <= lo < 0.25 < hi <= 1.0
-    assert (lo, hi) == pytest.approx(wilson_interval(3, 12))
+    assert out["mean"] == 0.25 and out["ci_method"] == RATE_ENVELOPE and out["trials"] == 12
+    assert out["ci95_wilson"] == pytest.approx(wilson_interval(3, 12))
+    assert out["ci95"] == out["ci95_seeds"] == [0.0, 1.0]
+    # One seed: Wilson alone.
+    one = rate_ci([0.25], [12])
+    assert one["ci_method"] == "wilson" and one["ci95"] == pytest.approx(wilson_interval(3, 12))
     # All-fail and all-pass rates, and one seed, still give an interval in range.
     assert rate_ci([0.0, 0.0], [3, 3])["ci95"][0] == 0.0
     assert rate_ci([1.0, 1.0], [3, 3])["ci95"][1] == 1.0
@@ -357,7 +364,7 @@ def test_aggregate_names_its_ci_methods():
     ]  # fmt: skip
     agg = aggregate(rows)
     for k in ("final_success", "completion_rate", "sequence_progress"):
-        assert agg[k]["ci_method"] == "wilson"
+        assert agg[k]["ci_method"] == RATE_ENVELOPE
         assert 0.0 <= agg[k]["ci95"][0] <= agg[k]["ci95"][1] <= 1.0
     assert agg["final_return"]["ci_method"] == "student-t"
     assert agg["final_return"]["ci95"][0] < -9.0  # t: not clipped, returns have no fixed range
@@ -469,3 +476,39 @@ def test_merging_seed_groups_gives_the_one_program_summary():
         merge_summaries([a, {**b, "complete": False}])
     # The scheduler's seed may differ between parts (it is each run's own seed).
     assert merge_summaries([a, {**b, "scheduler": {**b["scheduler"], "seed": 7}}])["seeds"]
+
+
+def test_rate_interval_widens_to_the_seeds_spread():
+    # Ten seeds of 500 episodes whose rates spread from 0.3 to 0.8: pooled Wilson over 5000 trials
+    # is about +-0.014; the seeds' t-interval is far wider and is the one reported.
+    rates = [0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.75, 0.8]
+    out = rate_ci(rates, [500] * 10)
+    w_lo, w_hi = out["ci95_wilson"]
+    assert w_hi - w_lo < 0.03
+    m, sd = np.mean(rates), np.std(rates, ddof=1)
+    half = 2.262 * sd / math.sqrt(10)
+    assert out["ci95"] == pytest.approx([m - half, m + half]) == out["ci95_seeds"]
+    # Every seed at the same rate: the seeds' interval has no width, Wilson's is kept.
+    same = rate_ci([0.5] * 10, [500] * 10)
+    assert same["ci95"] == pytest.approx(list(wilson_interval(2500, 5000)))
+
+
+def test_final_evaluation_replaces_the_last_training_eval():
+    row = {"final_return": -9.0, "final_success": 0.65, "steps_to_threshold": 500,
+           "trials": {"final_success": 20, "completion_rate": 6},
+           "final_evaluation": {"return_mean": -8.5, "success_rate": 0.574, "episodes": 500,
+                                "gap_closed": 0.86}}  # fmt: skip
+    out = use_final_evaluation(row)
+    assert out["final_return"] == -8.5 and out["final_success"] == 0.574
+    assert out["trials"] == {"final_success": 500, "completion_rate": 6}
+    assert (out["last_eval_return"], out["last_eval_success"], out["last_eval_episodes"]) == (
+        -9.0, 0.65, 20)  # fmt: skip
+    assert use_final_evaluation(out) == out  # idempotent
+    assert row["final_success"] == 0.65  # the input is not changed
+    bare = {**row, "final_evaluation": None}
+    assert use_final_evaluation(bare) == bare  # MultiWalker / no final evaluation
+    summary = {"budget_steps": 1000, "per_seed": [row, {**row, "final_evaluation": None}]}
+    again = resummarize(resummarize(summary))
+    assert again == resummarize(summary)
+    assert again["aggregate"]["final_success"]["mean"] == pytest.approx((0.574 + 0.65) / 2)
+    assert again["aggregate"]["final_success"]["trials"] == 520
