@@ -22,6 +22,7 @@ from jaxcl.compare import comparison_markdown, paired_comparisons, resummarize, 
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
 from jaxcl.metadata import run_metadata, write_metadata
+from jaxcl.training.checkpoint import CheckpointStore
 
 SMOKE = dict(
     budget_steps=200,
@@ -31,6 +32,48 @@ SMOKE = dict(
     score_episodes=2,
     maddpg={"hidden": (16, 16), "learning_starts": 64, "batch_size": 16},
 )
+
+
+def _last_env_steps(metrics: Path) -> int | None:
+    """Env steps of the last episode record in a run's log (its tail only: logs reach 100 MB)."""
+    if not metrics.is_file():
+        return None
+    with metrics.open("rb") as f:
+        f.seek(max(0, metrics.stat().st_size - 65536))
+        lines = f.read().decode(errors="replace").splitlines()
+    for line in reversed(lines):
+        if '"type": "episode"' in line:
+            try:
+                return int(json.loads(line)["env_steps"])
+            except (json.JSONDecodeError, KeyError):
+                continue
+    return None
+
+
+def strategy_status(out: Path, strategy: str, budget_steps: int) -> str:
+    """One line on where ``out/<strategy>`` stands: done (with its seeds and how many crossed
+    the threshold), at a checkpoint (episodes, and env steps per seed logged so far, of the
+    budget), or not started."""
+    folder = out / strategy
+    if (folder / "summary.json").is_file():
+        s = json.loads((folder / "summary.json").read_text())
+        a = s["aggregate"]
+        return (
+            f"{strategy}: done, {len(s['seeds'])} seeds, {a['reached_threshold']} reached the "
+            f"threshold, {s['budget_steps']} env steps each"
+        )
+    steps = CheckpointStore(folder / "checkpoints").steps() if folder.is_dir() else []
+    if not steps:
+        return f"{strategy}: not started"
+    logged = [_last_env_steps(m) for m in sorted(folder.glob("seed*/metrics.jsonl"))]
+    logged = [x for x in logged if x is not None]
+    where = (
+        f", {min(logged)} of {budget_steps} env steps per seed logged "
+        f"({100 * min(logged) / budget_steps:.0f} %)"
+        if logged
+        else ""
+    )
+    return f"{strategy}: running or stopped, checkpoint at {max(steps)} episodes{where}"
 
 
 def _finished(out: Path, strategy: str) -> dict:
@@ -88,6 +131,12 @@ def main(name, pool, strategies, defaults, doc):
     )
     ap.add_argument("--resume", action="store_true", help="continue every strategy's runs")
     ap.add_argument(
+        "--status",
+        action="store_true",
+        help="no training: say where each strategy under --out stands (done, checkpoint, not "
+        "started) and exit",
+    )
+    ap.add_argument(
         "--report",
         action="store_true",
         help="no training: rebuild table.md, paired.json and the figures from each strategy's "
@@ -112,6 +161,9 @@ def main(name, pool, strategies, defaults, doc):
     sched = SchedulerConfig(window=args.window, timeout=args.timeout)
     chosen = args.strategies.split(",")
     t0 = time.perf_counter()
+    if args.status:
+        print("\n".join(strategy_status(args.out, s, settings["budget_steps"]) for s in chosen))
+        return
     if args.report:
         summaries, to_train = [_finished(args.out, s) for s in chosen], []
     else:

@@ -50,3 +50,32 @@ def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):
     (out / "complexity" / "summary.json").write_text(json.dumps({**summary, "complete": False}))
     with pytest.raises(SystemExit, match="not complete"):
         _report(monkeypatch, out, "--strategies", "complexity")
+
+
+def test_status_says_where_each_strategy_stands(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "t3"
+    shutil.copytree(COMMITTED / "complexity", out / "complexity")
+    (out / "target" / "checkpoints" / "2000").mkdir(parents=True)
+    (out / "target" / "checkpoints" / "4000.orbax-checkpoint-tmp").mkdir()  # a cut-off save
+    log = out / "target" / "seed0" / "metrics.jsonl"
+    log.parent.mkdir()
+    log.write_text(
+        "".join(
+            json.dumps({"type": "episode", "episode": e, "env_steps": 25 * (e + 1)}) + "\n"
+            for e in range(2000)
+        )
+        + json.dumps({"type": "update", "env_steps": 50025}) + "\n"
+    )  # fmt: skip
+    status_args = ["--status", "--budget-steps", "100000", "--strategies",
+                    "complexity,target,random"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", ["table3_spread.py", "--out", str(out), *status_args])
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    runpy.run_path(str(EXPERIMENTS / "table3_spread.py"), run_name="__main__")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("complexity: done, 5 seeds, 0 reached the threshold, 15000 env steps each")
+    assert lines[1] == (
+        "target: running or stopped, checkpoint at 2000 episodes, 50000 of 100000 env steps "
+        "per seed logged (50 %)"
+    )
+    assert lines[2] == "random: not started"
+    assert not (out / "random").exists()  # --status creates nothing
