@@ -40,6 +40,27 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
+#: The folder holding this ``jaxcl`` (a checkout, or a pinned worktree of one).
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def portable_argv(argv: list[str]) -> list[str]:
+    """``argv`` with absolute paths under the checkout that holds this ``jaxcl``, or under the
+    current directory, made relative, so a committed ``metadata.json`` names no machine path
+    (``/work/x/experiments/table3_spread.py`` -> ``experiments/table3_spread.py``). Other
+    arguments are kept as they are."""
+    out = []
+    for arg in argv:
+        path = Path(arg)
+        if path.is_absolute():
+            for base in (_ROOT, Path.cwd().resolve()):
+                if path.is_relative_to(base):
+                    arg = str(path.relative_to(base)) or "."
+                    break
+        out.append(arg)
+    return out
+
+
 def run_metadata(**extra) -> dict:
     """A JSON-serialisable record of where and how a result was produced.
 
@@ -48,7 +69,7 @@ def run_metadata(**extra) -> dict:
 
     Returns:
         ``{"git_sha", "git_dirty", "date_utc", "python", "platform", "device", "packages",
-        "argv", **extra}``.
+        "argv", **extra}``; ``argv`` through :func:`portable_argv`.
     """
     versions = {}
     for name in _PACKAGES:
@@ -71,7 +92,7 @@ def run_metadata(**extra) -> dict:
         "platform": platform.platform(),
         "device": device,
         "packages": versions,
-        "argv": sys.argv,
+        "argv": portable_argv(sys.argv),
         **extra,
     }
 
