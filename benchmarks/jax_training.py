@@ -151,6 +151,9 @@ def curriculum_ratio(tmp: Path, budget: int) -> dict:
                 s["strategy"]: s["aggregate"]["final_return"]["mean"] for s in summaries
             },
             "backend_used": sorted({s["backend"] for s in summaries}),
+            # Since 2026-12-15 a seed's final return is its final evaluation's, not its last
+            # training-time evaluation's: older outputs of this benchmark are not comparable.
+            "final_return_from": "final evaluation (jaxcl.compare.use_final_evaluation)",
         }
     out["pettingzoo_over_jax"] = round(out["pettingzoo"]["wall_s"] / out["jax"]["wall_s"], 2)
     out.update(strategies=list(strategies), seeds=3, budget_steps=budget)

@@ -52,8 +52,9 @@ def _last_env_steps(metrics: Path) -> int | None:
 
 def strategy_status(out: Path, strategy: str, budget_steps: int) -> str:
     """One line on where ``out/<strategy>`` stands: done (with its seeds and how many crossed
-    the threshold), at a checkpoint (episodes, and env steps per seed logged so far, of the
-    budget), or not started."""
+    the threshold), at a checkpoint (the newest, in episodes — a host-loop table's per seed — and
+    the fewest env steps any seed has logged, of the budget), started without a checkpoint, or
+    not started."""
     folder = out / strategy
     if (folder / "summary.json").is_file():
         s = json.loads((folder / "summary.json").read_text())
@@ -62,11 +63,15 @@ def strategy_status(out: Path, strategy: str, budget_steps: int) -> str:
             f"{strategy}: done, {len(s['seeds'])} seeds, {a['reached_threshold']} reached the "
             f"threshold, {s['budget_steps']} env steps each"
         )
-    steps = CheckpointStore(folder / "checkpoints").steps() if folder.is_dir() else []
-    if not steps:
-        return f"{strategy}: not started"
+    # A JAX seed group saves in <strategy>/checkpoints, a host-loop seed in seed<k>/checkpoints.
+    stores = [folder / "checkpoints", *sorted(folder.glob("seed*/checkpoints"))]
+    steps = [step for d in stores for step in CheckpointStore(d).steps()]
     logged = [_last_env_steps(m) for m in sorted(folder.glob("seed*/metrics.jsonl"))]
     logged = [x for x in logged if x is not None]
+    if not steps and not logged:
+        return f"{strategy}: not started"
+    if not steps:
+        return f"{strategy}: started, no checkpoint yet, {min(logged)} env steps logged"
     where = (
         f", {min(logged)} of {budget_steps} env steps per seed logged "
         f"({100 * min(logged) / budget_steps:.0f} %)"

@@ -2,7 +2,7 @@
 
 A 10-seed, 1M-step strategy writes ~4.5 MB of gzipped log per seed, too much to commit for a
 5-strategy table. This copies every summary, config and final evaluation (and, from one finished
-program, its table and figures), and writes
+program, its figures; ``--report`` on DEST then writes the table), and writes
 each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records`
 (every evaluation, advance and resume record; every ``--every``-th episode and update record, the
 ends of each task's stretch and the last).
@@ -159,9 +159,8 @@ def export(
     src = srcs[0]
     dest.mkdir(parents=True, exist_ok=True)
     whole = len(srcs) == 1 and not partial  # one program's table, figures and metadata fit
-    for name in ("table.md", "paired.json"):
-        if (src / name).is_file() and whole:
-            shutil.copyfile(src / name, dest / name)
+    # table.md and paired.json are not copied: the summaries are re-summarized below, so a table
+    # written before that would disagree with them; `--report` on dest rebuilds both.
     for png in src.glob("*.png"):
         if whole:
             shutil.copyfile(png, dest / png.name)

@@ -401,7 +401,7 @@ def summarize_run(
         # By index, not by count: a thinned log (runlog.thin_records) keeps the last episode.
         "episodes": int(episodes[-1]["episode"]) + 1 if episodes else 0,
         "env_steps": int(episodes[-1]["env_steps"]) if episodes else 0,
-        # Bernoulli outcomes behind each rate, for its Wilson interval.
+        # Bernoulli outcomes behind each rate, for its Wilson part (jaxcl.intervals.rate_ci).
         "trials": {
             "final_success": final.get("episodes"),
             "completion_rate": len(pool_names),

@@ -1,6 +1,6 @@
 """95 % confidence intervals over seeds that never leave the quantity's range.
 
-Two methods, and every interval says which one made it (``"ci_method"``):
+Three methods, and every interval says which one made it (``"ci_method"``):
 
 * :func:`mean_ci` — ``"student-t"``: mean, sample std and the Student-t interval of per-seed
   values, for unbounded numbers (returns, env steps, package displacement). With 2 seeds the
@@ -99,7 +99,7 @@ def rate_ci(rates: Sequence[float | None], trials: Sequence[int | None]) -> dict
     """Mean over seeds of a rate in ``[0, 1]`` with a 95 % CI inside ``[0, 1]``.
 
     Args:
-        rates: one rate per seed (None = missing, skipped with its trial count).
+        rates: one rate per seed (None or non-finite = missing, skipped with its trial count).
         trials: Bernoulli outcomes behind each rate (evaluation episodes, pool tasks); None when
             unknown, which switches the whole interval to the clipped Student-t fallback.
 
@@ -108,10 +108,15 @@ def rate_ci(rates: Sequence[float | None], trials: Sequence[int | None]) -> dict
         (two or more, with ``"ci95_wilson"`` and ``"ci95_seeds"``) — both with ``"trials"``, the
         pooled count — or ``"student-t, clipped to [0, 1]"`` (trial counts unknown).
     """
-    pairs = [(r, t) for r, t in zip(rates, trials, strict=True) if r is not None]
+    # A non-finite rate is as missing as None (NaN would otherwise pass max(0, nan) = 0).
+    pairs = [
+        (float(r), t)
+        for r, t in zip(rates, trials, strict=True)
+        if r is not None and math.isfinite(r)
+    ]
     out = mean_ci([r for r, _ in pairs])
     if not pairs:
-        return {**out, "ci_method": "wilson"}
+        return {**out, "ci_method": "none (no rates)"}
     if any(t is None or t < 1 for _, t in pairs):
         lo, hi = out["ci95"]
         if lo is not None:

@@ -49,15 +49,17 @@ def portable_argv(argv: list[str]) -> list[str]:
     current directory, made relative, so a committed ``metadata.json`` names no machine path
     (``/work/x/experiments/table3_spread.py`` -> ``experiments/table3_spread.py``). Other
     arguments are kept as they are."""
+    bases = [b for b in (_ROOT, Path.cwd().resolve()) if b != Path(b.anchor)]  # never "/"
     out = []
     for arg in argv:
-        path = Path(arg)
+        prefix, value = arg.split("=", 1) if arg.startswith("--") and "=" in arg else ("", arg)
+        path = Path(value)
         if path.is_absolute():
-            for base in (_ROOT, Path.cwd().resolve()):
+            for base in bases:
                 if path.is_relative_to(base):
-                    arg = str(path.relative_to(base)) or "."
+                    value = str(path.relative_to(base)) or "."
                     break
-        out.append(arg)
+        out.append(f"{prefix}={value}" if prefix else value)
     return out
 
 

@@ -512,3 +512,9 @@ def test_final_evaluation_replaces_the_last_training_eval():
     assert again == resummarize(summary)
     assert again["aggregate"]["final_success"]["mean"] == pytest.approx((0.574 + 0.65) / 2)
     assert again["aggregate"]["final_success"]["trials"] == 520
+
+
+def test_rate_interval_skips_non_finite_rates():
+    out = rate_ci([float("nan"), 0.5, 0.7], [500, 500, 500])
+    assert out["n"] == 2 and out["mean"] == pytest.approx(0.6) and out["trials"] == 1000
+    assert rate_ci([None, float("nan")], [5, 5])["ci_method"] == "none (no rates)"

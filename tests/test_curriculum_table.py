@@ -66,8 +66,13 @@ def test_status_says_where_each_strategy_stands(tmp_path, monkeypatch, capsys):
         )
         + json.dumps({"type": "update", "env_steps": 50025}) + "\n"
     )  # fmt: skip
+    (out / "parameter" / "seed0" / "checkpoints" / "300").mkdir(parents=True)  # host loop
+    (out / "reverse" / "seed0").mkdir(parents=True)  # logging, first save not yet written
+    (out / "reverse" / "seed0" / "metrics.jsonl").write_text(
+        json.dumps({"type": "episode", "episode": 0, "env_steps": 25}) + "\n"
+    )
     status_args = ["--status", "--budget-steps", "100000", "--strategies",
-                    "complexity,target,random"]  # fmt: skip
+                    "complexity,target,random,parameter,reverse"]  # fmt: skip
     monkeypatch.setattr(sys, "argv", ["table3_spread.py", "--out", str(out), *status_args])
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     runpy.run_path(str(EXPERIMENTS / "table3_spread.py"), run_name="__main__")
@@ -78,4 +83,6 @@ def test_status_says_where_each_strategy_stands(tmp_path, monkeypatch, capsys):
         "per seed logged (50 %)"
     )
     assert lines[2] == "random: not started"
+    assert lines[3] == "parameter: running or stopped, checkpoint at 300 episodes"
+    assert lines[4] == "reverse: started, no checkpoint yet, 25 env steps logged"
     assert not (out / "random").exists()  # --status creates nothing

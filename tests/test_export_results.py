@@ -47,6 +47,10 @@ def _one_strategy_folder(tmp_path):
 def test_export_thins_logs_keeps_summaries_and_scrubs_paths(tmp_path):
     mod = _module()
     src, summary = _one_strategy_folder(tmp_path)
+    final = {"return_mean": -8.0, "success_rate": 0.5, "episodes": 500, "gap_closed": 0.9}
+    with_final = {**summary, "per_seed": [{**summary["per_seed"][0], "final_evaluation": final},
+                                          summary["per_seed"][1]]}  # fmt: skip
+    (src / "complexity" / "summary.json").write_text(json.dumps(with_final))
     dest = tmp_path / "results" / "t3"
     record = mod.export(src, dest, every=10, partial=False)
     assert record["thinned_every"] == 10 and record["strategies"] == ["complexity"]
@@ -60,7 +64,10 @@ def test_export_thins_logs_keeps_summaries_and_scrubs_paths(tmp_path):
     meta = json.loads((dest / "metadata.json").read_text())
     assert meta["argv"][0] == "experiments/table3_spread.py"
     assert meta["export"]["checked"].startswith("jaxcl.compare.summarize_run")
-    assert (dest / "table.md").read_text() == "| strategy |\n"
+    assert not (dest / "table.md").exists()  # it could disagree with the re-summarized rows
+    exported = json.loads((dest / "complexity" / "summary.json").read_text())["per_seed"][0]
+    assert exported["final_success"] == 0.5 and exported["trials"]["final_success"] == 500
+    assert exported["last_eval_success"] == summary["per_seed"][0]["final_success"]
 
 
 def test_export_names_the_seed_whose_thinned_summary_differs(tmp_path, monkeypatch):

@@ -33,3 +33,13 @@ def test_run_metadata_records_the_portable_argv(monkeypatch):
     monkeypatch.setattr("sys.argv", [str(ROOT / "experiments" / "x.py"), "--report"])
     meta = run_metadata(note="n")
     assert meta["argv"] == ["experiments/x.py", "--report"] and meta["note"] == "n"
+
+
+def test_argv_option_values_and_the_root_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert portable_argv([f"--out={tmp_path / 'runs'}", "--x=/elsewhere"]) == [
+        "--out=runs",
+        "--x=/elsewhere",
+    ]
+    monkeypatch.chdir("/")  # the current directory "/" is no base: paths stay absolute
+    assert portable_argv(["/tmp/out"]) == ["/tmp/out"]
