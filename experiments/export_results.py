@@ -6,10 +6,10 @@ program, its figures; ``--report`` on DEST then writes the table), and writes
 each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.thin_records`
 (every evaluation, advance and resume record; every ``--every``-th episode and update record, the
 ends of each task's stretch and the last).
-It then checks that :func:`jaxcl.compare.summarize_run` gives
-the same per-seed result on the copy as on the full log, and stops with the seed named if not.
-Each summary is passed through :func:`jaxcl.compare.resummarize` (final evaluation in the rows,
-today's interval methods). Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
+It then checks that :func:`jaxcl.compare.summarize_run` gives the same per-seed result on the
+copy as on the full log, and stops with the seed named if not. Each summary is passed through
+:func:`jaxcl.compare.resummarize` (final evaluation in the rows, today's interval methods).
+Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
 ``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
 copied ``metadata.json`` under ``"export"``.
 
@@ -158,7 +158,7 @@ def export(
     strategies = list(found)
     src = srcs[0]
     dest.mkdir(parents=True, exist_ok=True)
-    whole = len(srcs) == 1 and not partial  # one program's table, figures and metadata fit
+    whole = len(srcs) == 1 and not partial  # one finished program: its figures and metadata fit
     # table.md and paired.json are not copied: the summaries are re-summarized below, so a table
     # written before that would disagree with them; `--report` on dest rebuilds both.
     for png in src.glob("*.png"):

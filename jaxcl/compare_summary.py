@@ -144,6 +144,8 @@ def merge_summaries(summaries: Sequence[Mapping]) -> dict:
 
 
 def clean_json(obj):
+    """``obj`` (nested dicts, lists, tuples) with every non-finite float as None, so the JSON
+    written is standard (no ``NaN``/``Infinity``) and a missing number reads as missing."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, Mapping):
