@@ -9,7 +9,9 @@ ends of each task's stretch and the last).
 It then checks that :func:`jaxcl.compare.summarize_run` gives the same per-seed result on the
 copy as on the full log, and stops with the seed named if not. Each summary is passed through
 :func:`jaxcl.compare.resummarize` (final evaluation in the rows, today's interval methods).
-Checkpoints are not copied. Absolute paths in the JSON (a run started from a code snapshot, e.g.
+Checkpoints are not copied. A DEST that already holds exported strategies keeps them, and
+the ``metadata.json`` found there is kept whole under ``"earlier"`` (oldest first) in the new
+one. Absolute paths in the JSON (a run started from a code snapshot, e.g.
 ``/tmp/snap3/experiments/table3_spread.py``) become relative, and the export is recorded in the
 copied ``metadata.json`` under ``"export"``.
 
@@ -32,6 +34,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import os
 import re
 import shutil
 import sys
@@ -196,7 +199,8 @@ def export(
                     f"{strategy}/seed{seed}: the thinned log's summary differs from the full log's"
                 )
     record = {
-        "from": relative([str(p.resolve()) for p in srcs]),
+        # abspath, not resolve: a runs/ that links outside the checkout stays runs/...
+        "from": relative([os.path.abspath(p) for p in srcs]),
         "thinned_every": every,
         "records": {"full": before, "kept": after},
         "strategies": strategies,
@@ -215,7 +219,12 @@ def export(
         meta = {"programs": metas}
     else:  # one program's partial table: its metadata.json belongs to a later program, if any
         meta = {}
-    _write_json(dest / "metadata.json", {**meta, "export": record})
+    # A strategy exported into a folder that holds others (complexity one day, target the next)
+    # keeps their provenance: the metadata found there goes, whole, to "earlier".
+    meta_path = dest / "metadata.json"
+    old = json.loads(meta_path.read_text()) if meta_path.is_file() else None
+    earlier = [*old.pop("earlier", []), old] if old else []
+    _write_json(meta_path, {**meta, "export": record, **({"earlier": earlier} if earlier else {})})
     return record
 
 

@@ -155,3 +155,30 @@ def test_export_refuses_a_strategy_missing_from_one_program_unless_partial(tmp_p
     assert record["partial"] and record["seeds"] == {"complexity": [0, 1], "target": [0]}
     assert [m["argv"][0] for m in json.loads((tmp_path / "out" / "metadata.json").read_text())[
         "programs"]] == ["experiments/table3_spread.py", "b"]  # fmt: skip
+
+
+def test_export_into_a_folder_with_earlier_exports_keeps_their_provenance(tmp_path):
+    """complexity exported one day, target the next: the first export's metadata survives, and
+    a run folder reached through a link is named by the link (not where it points)."""
+    mod = _module()
+    src, _ = _one_strategy_folder(tmp_path)
+    dest = tmp_path / "results" / "t3"
+    mod.export(src, dest, every=10, partial=True, note="first: complexity")
+    store = tmp_path / "elsewhere"
+    (store / "t3").mkdir(parents=True)
+    shutil.copytree(src / "complexity", store / "t3" / "target")
+    summary = json.loads((store / "t3" / "target" / "summary.json").read_text())
+    (store / "t3" / "target" / "summary.json").write_text(
+        json.dumps({**summary, "strategy": "target"})
+    )
+    (tmp_path / "linked").symlink_to(store)
+    record = mod.export(tmp_path / "linked" / "t3", dest, every=10, partial=True, note="second")
+    assert record["from"][0].endswith("linked/t3") and record["strategies"] == ["target"]
+    meta = json.loads((dest / "metadata.json").read_text())
+    assert meta["export"]["note"] == "second"
+    assert [m["export"]["note"] for m in meta["earlier"]] == ["first: complexity"]
+    assert {p.name for p in dest.iterdir() if p.is_dir()} == {"complexity", "target"}
+    mod.export(src, dest, every=10, partial=True, note="third")
+    meta = json.loads((dest / "metadata.json").read_text())
+    assert [m["export"]["note"] for m in meta["earlier"]] == ["first: complexity", "second"]
+    assert all("earlier" not in m for m in meta["earlier"])  # a flat history, oldest first
