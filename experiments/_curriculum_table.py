@@ -8,8 +8,8 @@ the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
 outputs from the strategies' finished summary.json without training (each passed through
-jaxcl.compare.resummarize, so an older summary is tabled with today's final-evaluation rows and
-interval methods).
+jaxcl.compare.add_missing_fields and resummarize, so an older summary is tabled with today's
+columns, final-evaluation rows and interval methods).
 """
 
 import argparse
@@ -18,7 +18,13 @@ import sys
 import time
 from pathlib import Path
 
-from jaxcl.compare import comparison_markdown, paired_comparisons, resummarize, run_strategies
+from jaxcl.compare import (
+    add_missing_fields,
+    comparison_markdown,
+    paired_comparisons,
+    resummarize,
+    run_strategies,
+)
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
 from jaxcl.metadata import run_metadata, write_metadata
@@ -89,7 +95,12 @@ def _finished(out: Path, strategy: str) -> dict:
     summary = json.loads(path.read_text())
     if not summary.get("complete", True):
         raise SystemExit(f"--report: {path} is not complete")
-    return resummarize(summary)  # older summaries: final evaluation and interval methods of now
+    # Older summaries: the per-seed fields added since (time to threshold, AUC) from the logs,
+    # then the final evaluation and today's interval methods.
+    try:
+        return resummarize(add_missing_fields(summary, path.parent))
+    except ValueError as e:
+        raise SystemExit(f"--report: {e}") from None
 
 
 def main(name, pool, strategies, defaults, doc):

@@ -342,6 +342,32 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
     return summary
 
 
+def add_missing_fields(summary: Mapping, folder: str | Path) -> dict:
+    """``summary`` (a strategy's ``summary.json``) whose per-seed rows written before a field of
+    :func:`summarize_run` existed (e.g. ``time_to_threshold``, ``target_auc``) get the missing
+    fields from each seed's log, ``folder/seed<k>/metrics.jsonl`` (or its ``.gz``: an exported,
+    thinned log keeps every evaluation, so it gives the same values). Fields a row has are kept
+    as they are, so a current summary comes back unchanged and no tabled number moves.
+
+    Raises:
+        ValueError: a row lacks fields and its seed's log is missing (named).
+    """
+    pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
+    rows = []
+    for row in summary["per_seed"]:
+        log = Path(folder) / f"seed{row['seed']}" / "metrics.jsonl"
+        if "time_to_threshold" in row:
+            rows.append(dict(row))
+            continue
+        if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
+            raise ValueError(f"{log}: missing, so seed {row['seed']}'s row cannot be completed")
+        fresh = summarize_run(
+            log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
+        )
+        rows.append({**fresh, **row})
+    return {**summary, "per_seed": rows}
+
+
 def summarize_run(
     metrics_path: str | Path,
     pool_names: Sequence[str],
@@ -425,6 +451,7 @@ def timeout_steps_to_target(
 __all__ = [
     "STRATEGIES",
     "ComparisonConfig",
+    "add_missing_fields",
     "aggregate",
     "budget_warning",
     "comparison_markdown",

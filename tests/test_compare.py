@@ -9,6 +9,7 @@ import pytest
 
 from jaxcl.compare import (
     ComparisonConfig,
+    add_missing_fields,
     aggregate,
     budget_warning,
     comparison_markdown,
@@ -518,3 +519,20 @@ def test_rate_interval_skips_non_finite_rates():
     out = rate_ci([float("nan"), 0.5, 0.7], [500, 500, 500])
     assert out["n"] == 2 and out["mean"] == pytest.approx(0.6) and out["trials"] == 1000
     assert rate_ci([None, float("nan")], [5, 5])["ci_method"] == "none (no rates)"
+
+
+def test_older_summaries_get_the_missing_fields_from_their_logs(tmp_path):
+    """A committed summary from before the time-to-threshold fields gains them from its seeds'
+    (thinned, gzipped) logs; what it had stays as it was; a current row is left alone; a missing
+    log is named."""
+    folder = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax" / "target"
+    old = json.loads((folder / "summary.json").read_text())
+    assert all("time_to_threshold" not in r for r in old["per_seed"])
+    new = add_missing_fields(old, folder)
+    for before, after in zip(old["per_seed"], new["per_seed"], strict=True):
+        assert {k: after[k] for k in before} == before
+        assert after["time_to_threshold"] == old["budget_steps"]  # censored at the budget
+        assert 0.0 <= after["target_auc"] <= 1.0 and after["threshold_observed"] is False
+    assert add_missing_fields(new, tmp_path) == new  # complete rows need no log
+    with pytest.raises(ValueError, match=r"seed0.*metrics.jsonl: missing"):
+        add_missing_fields(old, tmp_path)
