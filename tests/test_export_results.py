@@ -182,3 +182,16 @@ def test_export_into_a_folder_with_earlier_exports_keeps_their_provenance(tmp_pa
     meta = json.loads((dest / "metadata.json").read_text())
     assert [m["export"]["note"] for m in meta["earlier"]] == ["first: complexity", "second"]
     assert all("earlier" not in m for m in meta["earlier"])  # a flat history, oldest first
+
+
+def test_a_partial_export_keeps_the_metadata_of_the_program_that_trained_it(tmp_path):
+    mod = _module()
+    src, _ = _one_strategy_folder(tmp_path)
+    meta = json.loads((src / "metadata.json").read_text())
+    (src / "metadata.json").write_text(json.dumps({**meta, "strategies": ["complexity"]}))
+    mod.export(src, tmp_path / "a", every=10, partial=True)
+    kept = json.loads((tmp_path / "a" / "metadata.json").read_text())["programs"]
+    assert [m["strategies"] for m in kept] == [["complexity"]]
+    (src / "metadata.json").write_text(json.dumps({**meta, "strategies": ["target"]}))
+    mod.export(src, tmp_path / "b", every=10, partial=True)  # a later program's: not kept
+    assert "programs" not in json.loads((tmp_path / "b" / "metadata.json").read_text())
