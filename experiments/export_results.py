@@ -215,10 +215,8 @@ def export(
     ]
     if whole:
         meta = metas[0]
-    elif len(srcs) > 1:  # each program's own provenance
-        meta = {"programs": metas}
-    elif set(strategies) <= set(metas[0].get("strategies", ())):  # the program that trained them
-        meta = {"programs": metas}
+    elif len(srcs) > 1 or set(strategies) <= set(metas[0].get("strategies", ())):
+        meta = {"programs": metas}  # each program's own provenance (it trained what is exported)
     else:  # one program's partial table: its metadata.json belongs to a later program, if any
         meta = {}
     # A strategy exported into a folder that holds others (complexity one day, target the next)
