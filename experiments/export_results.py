@@ -41,6 +41,7 @@ import sys
 from pathlib import Path
 
 from jaxcl.compare import merge_summaries, resummarize, summarize_run
+from jaxcl.compare_summary import scheduler_protocol
 from jaxcl.training.runlog import read_jsonl, thin_records
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,8 +77,8 @@ PER_SEED = ("seed", "out", "progress")
 
 
 def _protocol(config: dict) -> dict:
-    sched = {k: v for k, v in config.get("scheduler", {}).items() if k != "seed"}
-    return {**{k: v for k, v in config.items() if k not in PER_SEED}, "scheduler": sched}
+    rest = {k: v for k, v in config.items() if k not in PER_SEED}
+    return {**rest, "scheduler": scheduler_protocol(config.get("scheduler"))}
 
 
 def _check_same_runs(strategy: str, seed_dirs: dict[int, Path]) -> None:

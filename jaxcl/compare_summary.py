@@ -95,6 +95,11 @@ SAME_PROTOCOL = (
 )  # fmt: skip
 
 
+def scheduler_protocol(scheduler: Mapping | None) -> dict:
+    """A scheduler config without its ``seed``: what two seeds of one protocol share."""
+    return {k: v for k, v in (scheduler or {}).items() if k != "seed"}
+
+
 def merge_summaries(summaries: Sequence[Mapping]) -> dict:
     """One strategy's ``summary.json`` from several programs that ran disjoint seeds of it
     (e.g. seeds 0–2 and 3–4 on the two cores): the per-seed rows in seed order, the aggregate
@@ -123,8 +128,7 @@ def merge_summaries(summaries: Sequence[Mapping]) -> dict:
         for key in SAME_PROTOCOL:
             if s.get(key) != first.get(key):
                 raise ValueError(f"summary {i}: {key} {s.get(key)!r} != {first.get(key)!r}")
-        sched = {k: v for k, v in (s.get("scheduler") or {}).items() if k != "seed"}
-        if sched != {k: v for k, v in (first.get("scheduler") or {}).items() if k != "seed"}:
+        if scheduler_protocol(s.get("scheduler")) != scheduler_protocol(first.get("scheduler")):
             raise ValueError(f"summary {i}: scheduler {s.get('scheduler')} differs")
     seeds = [seed for s in summaries for seed in s["seeds"]]
     dup = sorted({seed for seed in seeds if seeds.count(seed) > 1})
