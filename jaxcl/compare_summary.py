@@ -103,8 +103,9 @@ def scheduler_protocol(scheduler: Mapping | None) -> dict:
 def merge_summaries(summaries: Sequence[Mapping]) -> dict:
     """One strategy's ``summary.json`` from several programs that ran disjoint seeds of it
     (e.g. seeds 0–2 and 3–4 on the two cores): the per-seed rows in seed order, the aggregate
-    recomputed over all of them, ``wall_s`` summed (each program's wall) and ``merged_from``
-    counting the parts.
+    recomputed over all of them, ``wall_s`` summed (each part's own ``wall_s``: the wall of the
+    invocation that wrote it, since its last resume; the per-seed rows' ``wall_s`` is the training
+    wall accumulated over resumes) and ``merged_from`` counting the parts.
 
     Each seed's keys come from its own ``seed`` (and the scheduler's seed), so a seed draws the
     same randomness in any group; only the floating-point rounding of the batched (vmapped)
