@@ -342,24 +342,33 @@ def _run_comparison(cfg: ComparisonConfig, signals: StopSignals) -> dict:
     return summary
 
 
+#: summarize_run fields added after summaries were first committed (add_missing_fields).
+_LATE_FIELDS = ("time_to_threshold", "target_auc", "target_arrival_steps")
+
+
 def add_missing_fields(summary: Mapping, folder: str | Path) -> dict:
     """``summary`` (a strategy's ``summary.json``) whose per-seed rows written before a field of
-    :func:`summarize_run` existed (e.g. ``time_to_threshold``, ``target_auc``) get the missing
-    fields from each seed's log, ``folder/seed<k>/metrics.jsonl`` (or its ``.gz``: an exported,
-    thinned log keeps every evaluation, so it gives the same values). Fields a row has are kept
-    as they are, so a current summary comes back unchanged and no tabled number moves.
+    :func:`summarize_run` existed (``time_to_threshold``, ``target_auc``,
+    ``target_arrival_steps``) get the missing fields from each seed's log,
+    ``folder/seed<k>/metrics.jsonl`` (or its ``.gz``: an exported, thinned log keeps every
+    evaluation and advance, so it gives the same values). Fields a row has are kept as they are,
+    so a current summary comes back unchanged and no tabled number moves. A row that lacks only
+    ``target_arrival_steps`` and has no log is kept without it.
 
     Raises:
-        ValueError: a row lacks fields and its seed's log is missing (named).
+        ValueError: a row lacks ``time_to_threshold`` and its seed's log is missing (named).
     """
     pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
     rows = []
     for row in summary["per_seed"]:
         log = Path(folder) / f"seed{row['seed']}" / "metrics.jsonl"
-        if "time_to_threshold" in row:
+        if all(k in row for k in _LATE_FIELDS):
             rows.append(dict(row))
             continue
         if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
+            if "time_to_threshold" in row:  # only the exploratory arrival is missing: keep it
+                rows.append(dict(row))
+                continue
             raise ValueError(f"{log}: missing, so seed {row['seed']}'s row cannot be completed")
         fresh = summarize_run(
             log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
@@ -389,8 +398,12 @@ def summarize_run(
         ``{"final_return", "final_success", "final_displacement", "steps_to_threshold",
         "episodes_to_threshold", "time_to_threshold", "threshold_observed", "target_auc",
         "completion_rate", "best_success" {task: max evaluated success}, "sequence_progress",
-        "advances", "episodes", "env_steps", "trials"}``; the three target outcomes are
-        :func:`jaxcl.target_outcomes.seed_outcomes` of the target's evaluated success curve.
+        "target_arrival_steps", "advances", "episodes", "env_steps", "trials"}``; the three
+        target outcomes are :func:`jaxcl.target_outcomes.seed_outcomes` of the target's
+        evaluated success curve. ``target_arrival_steps`` is the env steps trained before the
+        scheduler first moved to the target (0 for a run that trains only the target), None when
+        the run never got there or samples its tasks (``random``: no advances) — for
+        :func:`jaxcl.target_outcomes.paired_comparisons`' time after arrival.
     """
     records = read_jsonl(metrics_path)
     evals = [r for r in records if r.get("type") == "eval"]
@@ -421,6 +434,7 @@ def summarize_run(
         "completion_rate": _completion_rate(best, list(pool_names), threshold),
         "best_success": best,
         "sequence_progress": len(tasks_trained) / len(pool_names),
+        "target_arrival_steps": _target_arrival(advances, tasks_trained, target),
         "advances": [
             {k: r[k] for k in ("reason", "from_task", "to_task", "episode")} for r in advances
         ],
@@ -434,6 +448,13 @@ def summarize_run(
             "sequence_progress": len(pool_names),
         },
     }
+
+
+def _target_arrival(advances: Sequence[Mapping], tasks_trained: set, target: str) -> int | None:
+    if tasks_trained == {target}:
+        return 0
+    first = next((r for r in advances if r.get("to_task") == target), None)
+    return None if first is None else int(first["env_steps"])
 
 
 def timeout_steps_to_target(

@@ -32,8 +32,9 @@ from jaxcl.outcomes import (
     time_to_threshold,
 )
 
-#: Measures compared between strategies, with the per-seed field each reads.
-PAIRED_MEASURES = ("time_to_threshold", "final_success", "target_auc")
+#: Measures compared between strategies, with the per-seed field each reads
+#: (``time_after_arrival`` is derived: see :func:`paired_comparisons`).
+PAIRED_MEASURES = ("time_to_threshold", "final_success", "target_auc", "time_after_arrival")
 
 
 def seed_outcomes(
@@ -131,6 +132,11 @@ def paired_comparisons(
     pairs (:func:`jaxcl.outcomes.paired_bootstrap`, ``n_boot`` resamples, generator ``seed``).
     The time to threshold is compared as a restricted mean: a seed that never exceeded the
     threshold counts as the budget (so a negative difference = ``reference`` got there sooner).
+    ``time_after_arrival`` (exploratory, not a pre-set outcome) is that restricted time minus
+    the env steps trained before the scheduler first moved to the target
+    (``target_arrival_steps`` of :func:`jaxcl.compare.summarize_run`): whether the steps spent on
+    the pool bought a faster start on the target. It is None for pairs where either run has no
+    arrival (``random`` samples its tasks; older summaries).
 
     Args:
         summaries: :func:`jaxcl.compare.run_comparison` results of one pool; incomplete ones
@@ -142,8 +148,8 @@ def paired_comparisons(
     Returns:
         One dict per other strategy, in ``summaries`` order: ``{"reference", "strategy",
         "seeds" (the common seeds), "n_pairs", "time_to_threshold", "final_success",
-        "target_auc"}``, each measure ``{"difference", "ci95", "n_pairs", "n_boot",
-        "restricted_to", "method"}`` or None when no pair has it (older summaries).
+        "target_auc", "time_after_arrival"}``, each measure ``{"difference", "ci95", "n_pairs",
+        "n_boot", "restricted_to", "method"}`` or None when no pair has it (older summaries).
         Empty when ``reference`` is not among the summaries.
 
     Raises:
@@ -170,9 +176,21 @@ def paired_comparisons(
         entry: dict = {"reference": reference, "strategy": s["strategy"], "seeds": seeds,
                        "n_pairs": len(seeds)}  # fmt: skip
         for key in PAIRED_MEASURES:
-            entry[key] = _paired(key, a, b, budget, n_boot, seed)
+            if key == "time_after_arrival":
+                a_, b_ = ([{key: _after_arrival(r, budget)} for r in rows] for rows in (a, b))
+                entry[key] = _paired(key, a_, b_, budget, n_boot, seed)
+            else:
+                entry[key] = _paired(key, a, b, budget, n_boot, seed)
         out.append(entry)
     return out
+
+
+def _after_arrival(row: Mapping, budget) -> float | None:
+    """min(time to threshold, budget) − env steps before the target, or None."""
+    t, arrival = row.get("time_to_threshold"), row.get("target_arrival_steps")
+    if t is None or arrival is None:
+        return None
+    return float(min(t, budget) if budget is not None else t) - float(arrival)
 
 
 def _paired(key: str, a: Sequence[Mapping], b: Sequence[Mapping], budget, n_boot, seed):
@@ -231,7 +249,12 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
     ref = first["reference"]
     t = next((c["time_to_threshold"] for c in comparisons if c["time_to_threshold"]), None)
     n_boot = next(
-        (c[k]["n_boot"] for c in comparisons for k in PAIRED_MEASURES if c[k] and c[k]["n_boot"]),
+        (
+            c[k]["n_boot"]
+            for c in comparisons
+            for k in PAIRED_MEASURES
+            if (c.get(k) or {}).get("n_boot")
+        ),
         None,
     )
     boot = (
@@ -253,11 +276,14 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
         f"Δ env steps to threshold ({ref} − strategy)",
         "Δ final target success",
         "Δ target success AUC",
+        "Δ env steps to threshold after reaching the target (exploratory)",
     ]
     lines = [
         "",
         f"Paired differences {ref} − each strategy over the same seeds: mean [{boot}]; time "
-        f"to threshold{tau}.",
+        f"to threshold{tau}. After reaching the target: the same time minus the env steps "
+        "trained before the scheduler first moved to the target (an exploratory measure, not a "
+        "pre-set outcome; — where a run has no arrival: `random` samples its tasks).",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -269,6 +295,7 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
             cell(c["time_to_threshold"], 0),
             cell(c["final_success"], 2),
             cell(c["target_auc"], 3),
+            cell(c.get("time_after_arrival"), 0),
         ]
         lines.append("| " + " | ".join(row) + " |")
     return lines

@@ -136,6 +136,59 @@ def test_summarize_run_reads_thresholds_completion_and_final(tmp_path):
     assert row["time_to_threshold"] == 40 and row["threshold_observed"] is False
 
 
+def test_summarize_run_target_arrival(tmp_path):
+    """Env steps before the scheduler first moved to the target: from the advance records (kept
+    by a thinned log), 0 for target-only training, None without an advance to it (random)."""
+    ev = {"type": "eval", "task": "t", "episodes_done": 1, "env_steps": 40, "return_mean": -1.0,
+          "success_rate": 0.7}  # fmt: skip
+
+    def ep(task, steps):
+        return {"type": "episode", "task": task, "env_steps": steps, "episode": steps // 10}
+
+    def adv(a, b, steps):
+        return {"type": "advance", "reason": "timeout", "from_task": a, "to_task": b,
+                "episode": steps // 10 - 1, "env_steps": steps}  # fmt: skip
+
+    cases = {
+        "curriculum": ([ep("a", 10), adv("a", "b", 10), ep("b", 20), adv("b", "t", 20),
+                        ep("t", 30), adv("t", "a", 30), ep("a", 40), adv("a", "t", 40)], 20),
+        "target only": ([ep("t", 10), ep("t", 20)], 0),
+        "sampled": ([ep("b", 10), ep("t", 20), ep("a", 30)], None),
+        "never there": ([ep("a", 10), adv("a", "b", 10), ep("b", 20)], None),
+    }  # fmt: skip
+    for name, (recs, want) in cases.items():
+        row = summarize_run(_write(tmp_path / f"{name}.jsonl", [*recs, ev]), ["a", "b", "t"], "t")
+        assert row["target_arrival_steps"] == want, name
+
+
+def test_paired_time_after_arrival():
+    # complexity arrives at 100 steps and crosses at 600 (500 on the target); target-only
+    # crosses at 400 from 0: complexity is later in all (+200) but sooner after arrival (+100);
+    # a censored target seed counts as the budget (1000). random has no arrival: None.
+    n = 6
+    comp = _outcome_rows([600] * n, [True] * n, [0.5] * n, [0.8] * n)
+    for r in comp:
+        r["target_arrival_steps"] = 100
+    tgt = _outcome_rows([400] * (n - 1) + [1000], [True] * (n - 1) + [False], [0.5] * n,
+                        [0.8] * n)  # fmt: skip
+    for r in tgt:
+        r["target_arrival_steps"] = 0
+    rnd = [{**r, "target_arrival_steps": None} for r in tgt]
+    seeds = list(range(n))
+    out = paired_comparisons([_strategy("complexity", seeds, comp),
+                              _strategy("target", seeds, tgt),
+                              _strategy("random", seeds, rnd)], n_boot=500)  # fmt: skip
+    by = {c["strategy"]: c for c in out}
+    want = np.mean([500 - 400] * (n - 1) + [500 - 1000])
+    assert by["target"]["time_after_arrival"]["difference"] == pytest.approx(want)
+    assert by["target"]["time_to_threshold"]["difference"] == pytest.approx(want + 100)
+    assert by["random"]["time_after_arrival"] is None
+    md = comparison_markdown([_strategy("complexity", seeds, comp),
+                              _strategy("target", seeds, tgt)])  # fmt: skip
+    assert "after reaching the target (exploratory)" in md
+    assert f"| {want:+.0f} [" in md
+
+
 def test_summarize_run_needs_a_target_evaluation(tmp_path):
     path = _write(tmp_path / "m.jsonl", [{"type": "episode", "task": "a", "env_steps": 1}])
     with pytest.raises(ValueError, match="no evaluation of the target"):
