@@ -171,26 +171,23 @@ def paired_comparisons(
             continue
         rows = _rows_by_seed(s)
         seeds = [k for k in ref_rows if k in rows]
-        a = [ref_rows[k] for k in seeds]
-        b = [rows[k] for k in seeds]
+        a, b = ([_with_after_arrival(r[k], budget) for k in seeds] for r in (ref_rows, rows))
         entry: dict = {"reference": reference, "strategy": s["strategy"], "seeds": seeds,
                        "n_pairs": len(seeds)}  # fmt: skip
         for key in PAIRED_MEASURES:
-            if key == "time_after_arrival":
-                a_, b_ = ([{key: _after_arrival(r, budget)} for r in rows] for rows in (a, b))
-                entry[key] = _paired(key, a_, b_, budget, n_boot, seed)
-            else:
-                entry[key] = _paired(key, a, b, budget, n_boot, seed)
+            entry[key] = _paired(key, a, b, budget, n_boot, seed)
         out.append(entry)
     return out
 
 
-def _after_arrival(row: Mapping, budget) -> float | None:
-    """min(time to threshold, budget) − env steps before the target, or None."""
+def _with_after_arrival(row: Mapping, budget) -> dict:
+    """``row`` with ``time_after_arrival``: min(time to threshold, budget) − env steps before
+    the target, or None without either."""
     t, arrival = row.get("time_to_threshold"), row.get("target_arrival_steps")
-    if t is None or arrival is None:
-        return None
-    return float(min(t, budget) if budget is not None else t) - float(arrival)
+    after = None
+    if t is not None and arrival is not None:
+        after = float(min(t, budget) if budget is not None else t) - float(arrival)
+    return {**row, "time_after_arrival": after}
 
 
 def _paired(key: str, a: Sequence[Mapping], b: Sequence[Mapping], budget, n_boot, seed):
