@@ -434,7 +434,7 @@ def summarize_run(
         "completion_rate": _completion_rate(best, list(pool_names), threshold),
         "best_success": best,
         "sequence_progress": len(tasks_trained) / len(pool_names),
-        "target_arrival_steps": _target_arrival(advances, tasks_trained, target),
+        "target_arrival_steps": _target_arrival(metrics_path, advances, tasks_trained, target),
         "advances": [
             {k: r[k] for k in ("reason", "from_task", "to_task", "episode")} for r in advances
         ],
@@ -450,11 +450,20 @@ def summarize_run(
     }
 
 
-def _target_arrival(advances: Sequence[Mapping], tasks_trained: set, target: str) -> int | None:
+def _target_arrival(
+    metrics_path, advances: Sequence[Mapping], tasks_trained: set, target: str
+) -> int | None:
     if tasks_trained == {target}:
         return 0
     first = next((r for r in advances if r.get("to_task") == target), None)
-    return None if first is None else int(first["env_steps"])
+    if first is None:
+        return None
+    if "env_steps" not in first:  # both trainers write it; a hand-made log may not
+        raise ValueError(
+            f"{metrics_path}: the advance to {target!r} after episode {first.get('episode')} "
+            "has no env_steps"
+        )
+    return int(first["env_steps"])
 
 
 def timeout_steps_to_target(

@@ -77,6 +77,7 @@ def _curriculum_log():
                 {
                     "type": "advance",
                     "episode": ep,
+                    "env_steps": 25 * (ep + 1),  # as both trainers write it
                     "reason": "threshold",
                     "from_task": task,
                     "to_task": "B" if task == "A" else "C",
@@ -124,6 +125,12 @@ def test_thin_records_keeps_what_the_summaries_read(tmp_path):
     a, b = (summarize_run(p, ["A", "B", "C"], "C", 0.6, budget_steps=2500) for p in paths)
     assert a == b
     assert a["episodes"] == 100 and a["env_steps"] == 2500 and a["sequence_progress"] == 1.0
+    assert a["target_arrival_steps"] == 25 * 60  # the advance B -> C after episode 59
+    # An advance without its env_steps is named, not a KeyError from inside summarize_run.
+    bad = [{k: v for k, v in r.items() if k != "env_steps" or r["type"] != "advance"} for r in full]
+    paths[0].write_text("".join(json.dumps(r) + "\n" for r in bad))
+    with pytest.raises(ValueError, match="after episode 59 has no env_steps"):
+        summarize_run(paths[0], ["A", "B", "C"], "C", 0.6, budget_steps=2500)
 
 
 def test_thin_records_every_one_is_the_identity_and_zero_is_refused():
