@@ -1,0 +1,40 @@
+"""Suite-wide setup: one JAX compilation cache for the whole test session.
+
+Most of the default suite's time is XLA compiling the same tiny programs again: every
+``jaxcl train`` subprocess of tests/reliability and every test that builds the same small
+learner compiles it afresh. A persistent cache in a fresh temporary folder, shared by this
+process and (through the environment) every subprocess it starts, compiles each distinct
+program once per session. It cannot change a result: the cache key is the program and its
+compile options, and the folder starts empty every run, so CI and a local run see the same
+suite. A user's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
+"""
+
+import os
+import shutil
+import tempfile
+
+_OWN_CACHE: str | None = None
+
+
+def pytest_configure(config):
+    global _OWN_CACHE
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    _OWN_CACHE = tempfile.mkdtemp(prefix="jaxcl-test-xla-cache-")
+    settings = {
+        "JAX_COMPILATION_CACHE_DIR": _OWN_CACHE,
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+    }
+    os.environ.update(settings)  # subprocesses (tests/reliability/runs.py copies os.environ)
+    import jax
+
+    # This process too, in case jax read its flags before the environment was set.
+    jax.config.update("jax_compilation_cache_dir", _OWN_CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
