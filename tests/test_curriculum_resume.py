@@ -69,6 +69,7 @@ def _tasks(out):
     ]
 
 
+@pytest.mark.slow  # default-suite budget: tests/reliability's curriculum rows drive the same CLI
 def test_same_budget_for_every_strategy_and_smoke_cli(tmp_path, capsys):
     pool = tmp_path / "pool.toml"
     pool.write_text(POOL)

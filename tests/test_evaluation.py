@@ -46,7 +46,11 @@ def test_reference_policy_row_has_every_field_and_consistent_gap():
     assert all(np.isfinite(row[k]) for k in FIELDS - {"task", "policy", "references"})
 
 
-@pytest.fixture(scope="module", params=["jax", "pettingzoo"])
+# The host loop's checkpoints are loaded and evaluated by the MultiWalker test below too.
+@pytest.fixture(
+    scope="module",
+    params=["jax", pytest.param("pettingzoo", marks=pytest.mark.slow)],  # default-suite budget
+)
 def tiny_run(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(request.param) / "run"
     cfg = TrainConfig(

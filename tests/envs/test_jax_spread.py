@@ -25,7 +25,8 @@ CASES = [
     (2, 2, 0.5, 4, 4),
     (4, 2, 1.0, 5, 3),
     (1, 3, 0.0, 2, 3),
-    (3, 5, 0.5, 6, 6),
+    # default-suite budget: padded agents and landmarks are covered by (2, 2, ..., 4, 4) above
+    pytest.param(3, 5, 0.5, 6, 6, marks=pytest.mark.slow),
 ]
 
 

@@ -100,13 +100,23 @@ def _changed(a, b):
     )
 
 
-def test_policy_delay_moves_actors_and_targets_every_other_update():
-    cfg = MADDPGConfig.for_spread(2, 2, policy_delay=2, **SMALL)
-    update = make_update(cfg)
-    st = init_state(cfg, jax.random.key(0))
-    batch = random_batch(cfg, 8, n_real=2, seed=0)
+# Every option on, compiled once for the two tests below (the default suite's budget: each
+# compile of this update is most of a test's time).
+ALL_OPTIONS = MADDPGConfig.for_spread(
+    4, 3, twin_critics=True, target_noise=0.2, policy_delay=2, critic_layer_norm=True, **SMALL
+)
+
+
+@pytest.fixture(scope="module")
+def all_options_update():
+    return make_update(ALL_OPTIONS)
+
+
+def test_policy_delay_moves_actors_and_targets_every_other_update(all_options_update):
+    st = init_state(ALL_OPTIONS, jax.random.key(0))
+    batch = random_batch(ALL_OPTIONS, 8, n_real=2, seed=0)
     for step in range(4):
-        new, m = update(st, batch, jax.random.key(step))
+        new, m = all_options_update(st, batch, jax.random.key(step))
         assert not bool(m.nonfinite) and int(new.step) == step + 1
         assert _changed(new.critic_params, st.critic_params)  # every update
         turn = step % 2 == 0
@@ -116,14 +126,10 @@ def test_policy_delay_moves_actors_and_targets_every_other_update():
         st = new
 
 
-def test_all_options_leave_padded_slots_untouched():
-    cfg = MADDPGConfig.for_spread(
-        4, 3, twin_critics=True, target_noise=0.2, policy_delay=2, critic_layer_norm=True, **SMALL
-    )
-    update = make_update(cfg)
-    st = init_state(cfg, jax.random.key(0))
-    batch = random_batch(cfg, 8, n_real=2, seed=0)  # slots 2, 3 padded
-    new, m = update(st, batch, jax.random.key(5))
+def test_all_options_leave_padded_slots_untouched(all_options_update):
+    st = init_state(ALL_OPTIONS, jax.random.key(0))
+    batch = random_batch(ALL_OPTIONS, 8, n_real=2, seed=0)  # slots 2, 3 padded
+    new, m = all_options_update(st, batch, jax.random.key(5))
     assert not bool(m.nonfinite)
     for tree_new, tree_old in (
         (new.actor_params, st.actor_params),
