@@ -1,10 +1,10 @@
 """Suite-wide setup: one JAX compilation cache for the whole test session.
 
-Most of the default suite's time is XLA compiling the same tiny programs again: every
-``jaxcl train`` subprocess of tests/reliability and every test that builds the same small
-learner compiles it afresh. A persistent cache in a fresh temporary folder, shared by this
-process and (through the environment) every subprocess it starts, compiles each distinct
-program once per session. It cannot change a result: the cache key is the program and its
+Every ``jaxcl train`` subprocess of tests/reliability compiles the same tiny programs afresh.
+A persistent cache in a fresh temporary folder, shared by this process and (through the
+environment) every subprocess it starts, compiles each distinct program once per session.
+Measured on 2026-12-17 beside two training programs: 24 % less CPU on the reliability training
+rows + train CLI + TD3 files, 5 % on the whole suite (most of its programs are distinct). It cannot change a result: the cache key is the program and its
 compile options, and the folder starts empty every run, so CI and a local run see the same
 suite. A user's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
 """
