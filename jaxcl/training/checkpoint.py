@@ -249,6 +249,18 @@ class CheckpointStore:
         buffer = {k: np.asarray(v) for k, v in out["buffer"].items()}
         return Restored(int(step), out["learner"], buffer, dict(out["meta"]), [])
 
+    def check_newest(self, check_meta) -> None:
+        """Calls ``check_meta`` on the newest step whose metadata reads (no arrays are read), so
+        a trainer refuses a mismatched resume before it builds or compiles anything. A step whose
+        metadata does not read is left to :meth:`restore_newest`; no step: nothing to check."""
+        for step in reversed(self.steps()):
+            try:
+                meta = self.read_meta(step)
+            except Exception:  # damaged: restore_newest names it and falls back
+                continue
+            check_meta(meta)
+            return
+
     def restore_newest(
         self, learner_template: Any, buffer_template: Mapping, check_meta=None
     ) -> Restored:

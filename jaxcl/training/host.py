@@ -142,6 +142,8 @@ class Trainer:
         self.store = CheckpointStore(self.out / "checkpoints", config.max_to_keep)
         if not resume:
             self._refuse_existing_run()
+        else:  # a mismatched resume is refused before anything is built or compiled
+            self.store.check_newest(self._check_meta)
         self.update, self.explore, self.greedy = compiled_functions(self.mcfg)
         self._envs: dict[str, Any] = {}
         self.timers = dict.fromkeys(("env", "act", "buffer", "update", "eval", "checkpoint"), 0.0)

@@ -194,6 +194,8 @@ class JaxTrainer:
         self.store = CheckpointStore(self.group / "checkpoints", self.configs[0].max_to_keep)
         if not resume:
             self._refuse_existing_runs()
+        else:  # a mismatched resume is refused before anything is built or compiled
+            self.store.check_newest(self._check_meta)
         self.sharding = seed_sharding(len(self.configs)) if shard else None
         self.timers = dict.fromkeys(("compile", "run", "log", "checkpoint"), 0.0)
         # Keys are made on the host: any non-negative Python int seed works (no int32 cast).

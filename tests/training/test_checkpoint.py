@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxcl.training.host as host_mod
 import jaxcl.training.host_jit as host_jit
 from jaxcl.training import CheckpointStore, Trainer, TrainingDiverged, read_jsonl, train
 
@@ -77,12 +78,18 @@ def test_empty_step_folder_falls_back_to_newest_readable(tmp_path):
     assert resume[0]["step"] == 3 and resume[0]["skipped"][0][0] == 9
 
 
-def test_refuses_other_runs_and_missing_checkpoints(tmp_path):
+def _never_built(*args, **kwargs):
+    raise AssertionError("built a trainer's functions before refusing the resume")
+
+
+def test_refuses_other_runs_and_missing_checkpoints(tmp_path, monkeypatch):
     out = tmp_path / "run"
     train(tiny_config(out, episodes=3))
     before = sorted(p.name for p in (out / "checkpoints").iterdir())
-    with pytest.raises(ValueError, match=r"different config \(seed: 0 → 1"):
-        Trainer(tiny_config(out, episodes=3, seed=1), resume=True)
+    with monkeypatch.context() as m:  # refused before any function is built or compiled
+        m.setattr(host_mod, "compiled_functions", _never_built)
+        with pytest.raises(ValueError, match=r"different config \(seed: 0 → 1"):
+            Trainer(tiny_config(out, episodes=3, seed=1), resume=True)
     with pytest.raises(ValueError, match=r"holds a run with a different config \(maddpg"):
         Trainer(tiny_config(out, episodes=3, maddpg={"hidden": (8, 8)}))
     with pytest.raises(ValueError, match="already holds a run with checkpoints"):

@@ -256,11 +256,19 @@ def test_configs_saved_before_the_backend_field_still_resume():
     assert config_differences(saved, dataclasses.replace(cfg, backend="jax")) != []
 
 
-def test_resume_refuses_another_config(tmp_path):
+def test_resume_refuses_another_config_before_building_a_program(tmp_path, monkeypatch):
     out = tmp_path / "run"
     train(jax_config(out, episodes=6))
+
+    def never(*args, **kwargs):
+        raise AssertionError("built a program before refusing the resume")
+
+    monkeypatch.setattr(jt, "_PROGRAMS", {})
+    monkeypatch.setattr(jt, "make_init", never)
     with pytest.raises(ValueError, match="different config"):
         train(jax_config(out, episodes=12, seed=3), resume=True)
+    with pytest.raises(ValueError, match="backend: saved jax, given pettingzoo"):
+        train(tiny_config(out, episodes=12, backend="pettingzoo"), resume=True)
 
 
 @pytest.mark.slow  # default-suite budget: a faster test covers the same path
