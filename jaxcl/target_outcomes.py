@@ -33,8 +33,15 @@ from jaxcl.outcomes import (
 )
 
 #: Measures compared between strategies, with the per-seed field each reads
-#: (``time_after_arrival`` is derived: see :func:`paired_comparisons`).
-PAIRED_MEASURES = ("time_to_threshold", "final_success", "target_auc", "time_after_arrival")
+#: (``gap_closed``: the final policy's, None without a final evaluation; ``time_after_arrival``
+#: is derived: see :func:`paired_comparisons`).
+PAIRED_MEASURES = (
+    "time_to_threshold",
+    "final_success",
+    "gap_closed",
+    "target_auc",
+    "time_after_arrival",
+)
 
 
 def seed_outcomes(
@@ -132,6 +139,8 @@ def paired_comparisons(
     pairs (:func:`jaxcl.outcomes.paired_bootstrap`, ``n_boot`` resamples, generator ``seed``).
     The time to threshold is compared as a restricted mean: a seed that never exceeded the
     threshold counts as the budget (so a negative difference = ``reference`` got there sooner).
+    ``gap_closed`` is the final policy's share of the random → assignment return gap (the
+    measure with a signal where no seed's success moves, e.g. a target no strategy solves).
     ``time_after_arrival`` (exploratory, not a pre-set outcome) is that restricted time minus
     the env steps trained before the scheduler first moved to the target
     (``target_arrival_steps`` of :func:`jaxcl.compare.summarize_run`): whether the steps spent on
@@ -148,8 +157,9 @@ def paired_comparisons(
     Returns:
         One dict per other strategy, in ``summaries`` order: ``{"reference", "strategy",
         "seeds" (the common seeds), "n_pairs", "time_to_threshold", "final_success",
-        "target_auc", "time_after_arrival"}``, each measure ``{"difference", "ci95", "n_pairs",
-        "n_boot", "restricted_to", "method"}`` or None when no pair has it (older summaries).
+        "gap_closed", "target_auc", "time_after_arrival"}``, each measure ``{"difference",
+        "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when no pair has it
+        (older summaries).
         Empty when ``reference`` is not among the summaries.
 
     Raises:
@@ -272,6 +282,7 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
         "seed pairs",
         f"Δ env steps to threshold ({ref} − strategy)",
         "Δ final target success",
+        "Δ final gap closed",
         "Δ target success AUC",
         "Δ env steps to threshold after reaching the target (exploratory)",
     ]
@@ -291,6 +302,7 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
             str(c["n_pairs"]),
             cell(c["time_to_threshold"], 0),
             cell(c["final_success"], 2),
+            cell(c.get("gap_closed"), 3),
             cell(c["target_auc"], 3),
             cell(c.get("time_after_arrival"), 0),
         ]

@@ -215,11 +215,13 @@ def test_aggregate_counts_seeds_reaching_threshold():
     assert agg["steps_to_threshold"]["n"] == 1
 
 
-def _outcome_rows(times, observed, aucs, success):
+def _outcome_rows(times, observed, aucs, success, gaps=None):
+    gaps = [None] * len(times) if gaps is None else gaps
     return [
         {"final_return": -1.0, "final_success": f, "time_to_threshold": t,
-         "threshold_observed": o, "target_auc": a, "steps_to_threshold": t if o else None}
-        for t, o, a, f in zip(times, observed, aucs, success, strict=True)
+         "threshold_observed": o, "target_auc": a, "steps_to_threshold": t if o else None,
+         "gap_closed": g}
+        for t, o, a, f, g in zip(times, observed, aucs, success, gaps, strict=True)
     ]  # fmt: skip
 
 
@@ -257,18 +259,21 @@ def _strategy(strategy, seeds, rows, budget=1000):
 
 
 def test_paired_comparisons_pair_by_seed():
-    # complexity crosses 300 steps sooner than target on every seed, success +0.2, AUC +0.1.
-    # target lists its seeds in another order, and has a seed (9) complexity did not run.
+    # complexity crosses 300 steps sooner than target on every seed, success +0.2, AUC +0.1,
+    # gap closed +0.05 per seed. target lists its seeds in another order, and has a seed (9)
+    # complexity did not run.
     n = 8
     times = [200 + 50 * i for i in range(n)]
-    comp = _outcome_rows(times, [True] * n, [0.5] * n, [0.8] * n)
+    gaps = [0.5 + 0.01 * i for i in range(n)]
+    comp = _outcome_rows(times, [True] * n, [0.5] * n, [0.8] * n, gaps)
     other_times = [t + 300 for t in times]
-    other = _outcome_rows(other_times, [t < 1000 for t in other_times], [0.4] * n, [0.6] * n)
+    other = _outcome_rows(other_times, [t < 1000 for t in other_times], [0.4] * n, [0.6] * n,
+                          [g - 0.05 for g in gaps])  # fmt: skip
     for r in other:  # censored at the budget
         r["time_to_threshold"] = min(r["time_to_threshold"], 1000)
     seeds = list(range(n))
     rev = list(reversed(seeds)) + [9]
-    extra = _outcome_rows([100], [True], [0.9], [1.0])
+    extra = _outcome_rows([100], [True], [0.9], [1.0], [0.99])
     out = paired_comparisons([
         _strategy("complexity", seeds, comp),
         _strategy("target", rev, list(reversed(other)) + extra),
@@ -283,10 +288,13 @@ def test_paired_comparisons_pair_by_seed():
     assert t["ci95"][0] <= t["difference"] <= t["ci95"][1] < 0
     assert c["final_success"]["difference"] == pytest.approx(0.2)
     assert c["target_auc"]["difference"] == pytest.approx(0.1)
+    g = c["gap_closed"]  # the same +0.05 on every pair: a zero-width CI
+    assert g["difference"] == pytest.approx(0.05) and g["ci95"] == pytest.approx([0.05, 0.05])
     md = comparison_markdown([_strategy("complexity", seeds, comp),
                               _strategy("target", seeds, other)])  # fmt: skip
     assert "Paired differences complexity − each strategy" in md
     assert "| target | 8 | -" in md and "10000 resamples of seed pairs" in md
+    assert "Δ final gap closed" in md and "| +0.050 [0.050, 0.050] |" in md
     assert "median env steps to threshold (Kaplan–Meier)" in md
     with pytest.raises(ValueError, match="budget_steps"):
         paired_comparisons([_strategy("complexity", seeds, comp),
