@@ -207,6 +207,27 @@ def test_help_says_what_the_tool_does_and_shows_examples():
         assert f"Example: jaxcl {cmd} " in res.stdout
 
 
+def test_help_does_not_import_jax_or_the_envs():
+    # A fresh interpreter: `jaxcl --help` and each command's --help read only the CLI's own
+    # module and the preset table, not JAX, Flax or the environment packages.
+    code = (
+        "import sys\n"
+        "from jaxcl.cli import main\n"
+        "for args in ([], ['score'], ['validate'], ['train'], ['curriculum'], ['evaluate'],\n"
+        "             ['reproduce']):\n"
+        "    try:\n"
+        "        main([*args, '--help'])\n"
+        "    except SystemExit as e:\n"
+        "        assert e.code == 0, (args, e.code)\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in\n"
+        "               ('jax', 'flax', 'optax', 'pettingzoo', 'mpe2'))\n"
+        "print('HEAVY', heavy)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "HEAVY []"
+
+
 # --------------------------------------------------------------- --policy (policy-conditioned)
 
 #: Same N = 3 with 1, 2 and 3 landmarks, and a 2/2 task: under random H and I are one function of

@@ -7,12 +7,41 @@ Flax actor / critic), :mod:`~jaxcl.maddpg.state` (training state), :mod:`~jaxcl.
 are an encoding of the envs: :mod:`jaxcl.envs.slots`.
 """
 
-from jaxcl.maddpg.acting import make_act, make_act_deterministic
-from jaxcl.maddpg.buffer import Batch, ReplayBuffer
-from jaxcl.maddpg.config import MADDPGConfig
-from jaxcl.maddpg.networks import Actor, Critic, Networks, critic_input, make_networks
-from jaxcl.maddpg.state import MADDPGState, init_state
-from jaxcl.maddpg.update import UpdateMetrics, make_losses, make_update, soft_update
+import importlib
+
+# Loaded on first use (PEP 562): `jaxcl --help` reads only jaxcl.maddpg.presets, and importing
+# this package must not import JAX for that.
+_SOURCE = {
+    "make_act": "acting",
+    "make_act_deterministic": "acting",
+    "Batch": "buffer",
+    "ReplayBuffer": "buffer",
+    "MADDPGConfig": "config",
+    "Actor": "networks",
+    "Critic": "networks",
+    "Networks": "networks",
+    "critic_input": "networks",
+    "make_networks": "networks",
+    "MADDPGState": "state",
+    "init_state": "state",
+    "UpdateMetrics": "update",
+    "make_losses": "update",
+    "make_update": "update",
+    "soft_update": "update",
+}
+
+
+def __getattr__(name: str):
+    if name in _SOURCE:
+        value = getattr(importlib.import_module(f"jaxcl.maddpg.{_SOURCE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jaxcl.maddpg' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_SOURCE])
+
 
 __all__ = [
     "Actor",
