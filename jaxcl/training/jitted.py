@@ -312,10 +312,9 @@ class JaxTrainer:
         return learner, {f.name: getattr(buf, f.name) for f in dataclasses.fields(buf)}
 
     def _restore(self) -> list[list]:
-        # Peak memory (the buffers are ~5 GB for 10 seeds of 3/3; holding the fresh buffer, a
-        # template copy, the restored arrays and their device copies OOM-killed a resume): the
-        # template is unallocated np.empty (orbax reads shape and dtype), the fresh buffer is
-        # dropped first, and the restored fields go to the device one at a time.
+        # Peak memory (buffers ~5 GB for 10 seeds of 3/3; fresh buffer + template + restored
+        # arrays + their device copies OOM-killed a resume): the template is an unallocated
+        # np.empty (orbax reads shape, dtype), the fresh one is dropped, fields move one by one.
         learner = {
             "seeds": tree_to_saveable(self.seeds.replace(buffer=None)),
             "ctr": tree_to_saveable(self.ctr),
