@@ -4,9 +4,11 @@ Every ``jaxcl train`` subprocess of tests/reliability compiles the same tiny pro
 A persistent cache in a fresh temporary folder, shared by this process and (through the
 environment) every subprocess it starts, compiles each distinct program once per session.
 Measured on 2026-12-17 beside two training programs: 24 % less CPU on the reliability training
-rows + train CLI + TD3 files, 5 % on the whole suite (most of its programs are distinct). It cannot change a result: the cache key is the program and its
-compile options, and the folder starts empty every run, so CI and a local run see the same
-suite. Under pytest-xdist the controller makes the folder and its workers inherit it. A user's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
+rows + train CLI + TD3 files, 5 % on the whole suite (most of its programs are distinct). It
+cannot change a result: the cache key is the program and its compile options, and the folder
+starts empty every run, so CI and a local run see the same suite. Under pytest-xdist the
+controller makes the folder and its workers inherit it. A user's own
+``JAX_COMPILATION_CACHE_DIR`` is left alone.
 """
 
 import os

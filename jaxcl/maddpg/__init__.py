@@ -43,21 +43,4 @@ def __dir__() -> list[str]:
     return sorted([*globals(), *_SOURCE])
 
 
-__all__ = [
-    "Actor",
-    "Batch",
-    "Critic",
-    "MADDPGConfig",
-    "MADDPGState",
-    "Networks",
-    "ReplayBuffer",
-    "UpdateMetrics",
-    "critic_input",
-    "init_state",
-    "make_act",
-    "make_act_deterministic",
-    "make_losses",
-    "make_networks",
-    "make_update",
-    "soft_update",
-]
+__all__ = sorted(_SOURCE)

@@ -39,7 +39,7 @@ import json
 import os
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -249,7 +249,7 @@ class CheckpointStore:
         buffer = {k: np.asarray(v) for k, v in out["buffer"].items()}
         return Restored(int(step), out["learner"], buffer, dict(out["meta"]), [])
 
-    def check_newest(self, check_meta) -> None:
+    def check_newest(self, check_meta: Callable[[dict[str, Any]], None]) -> None:
         """Calls ``check_meta`` on the newest step whose metadata reads (no arrays are read), so
         a trainer refuses a mismatched resume before it builds or compiles anything. A step whose
         metadata does not read is left to :meth:`restore_newest`; no step: nothing to check."""
