@@ -8,8 +8,9 @@ the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
 outputs from the strategies' finished summary.json without training (each passed through
-jaxcl.compare.add_missing_fields and resummarize, so an older summary is tabled with today's
-columns, final-evaluation rows and interval methods).
+jaxcl.compare.add_missing_fields, refresh_threshold_fields and resummarize, so an older summary is
+tabled with today's columns, threshold test, final-evaluation rows and interval methods, and is
+rewritten in place when that changed it).
 """
 
 import argparse
@@ -22,6 +23,7 @@ from jaxcl.compare import (
     add_missing_fields,
     comparison_markdown,
     paired_comparisons,
+    refresh_threshold_fields,
     resummarize,
     run_strategies,
 )
@@ -96,11 +98,18 @@ def _finished(out: Path, strategy: str) -> dict:
     if not summary.get("complete", True):
         raise SystemExit(f"--report: {path} is not complete")
     # Older summaries: the per-seed fields added since (time to threshold, AUC) from the logs,
-    # then the final evaluation and today's interval methods.
+    # the threshold fields by today's test, then the final evaluation and interval methods.
     try:
-        return resummarize(add_missing_fields(summary, path.parent))
+        fields = add_missing_fields(summary, path.parent)
+        fresh = resummarize(refresh_threshold_fields(fields, path.parent))
     except ValueError as e:
         raise SystemExit(f"--report: {e}") from None
+    if fresh != summary:  # the summary on disk agrees with the table written from it
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(fresh, indent=2) + "\n")
+        tmp.replace(path)
+        print(f"--report: {path} brought up to date (today's fields, tests and intervals)")
+    return fresh
 
 
 def main(name, pool, strategies, defaults, doc):
@@ -156,7 +165,8 @@ def main(name, pool, strategies, defaults, doc):
         "--report",
         action="store_true",
         help="no training: rebuild table.md, paired.json and the figures from each strategy's "
-        "complete summary.json under --out (a finished table, or one exported to results/)",
+        "complete summary.json under --out (a finished table, or one exported to results/); "
+        "a summary written by older code is brought up to date in place",
     )
     args = ap.parse_args()
     settings = dict(

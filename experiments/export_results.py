@@ -8,6 +8,7 @@ each seed's log as ``metrics.jsonl.gz`` thinned by :func:`jaxcl.training.runlog.
 ends of each task's stretch and the last).
 It then checks that :func:`jaxcl.compare.summarize_run` gives the same per-seed result on the
 copy as on the full log, and stops with the seed named if not. Each summary is passed through
+:func:`jaxcl.compare.refresh_threshold_fields` (the threshold fields by today's test) and
 :func:`jaxcl.compare.resummarize` (final evaluation in the rows, today's interval methods).
 Checkpoints are not copied. A DEST that already holds exported strategies keeps them, and
 the ``metadata.json`` found there is kept whole under ``"earlier"`` (oldest first) in the new
@@ -40,7 +41,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from jaxcl.compare import merge_summaries, resummarize, summarize_run
+from jaxcl.compare import merge_summaries, refresh_threshold_fields, resummarize, summarize_run
 from jaxcl.compare_summary import scheduler_protocol
 from jaxcl.training.runlog import read_jsonl, thin_records
 
@@ -172,7 +173,6 @@ def export(
     for strategy, (summary, seed_dirs) in found.items():
         s_src, s_dest = seed_dirs[summary["seeds"][0]], dest / strategy
         s_dest.mkdir(exist_ok=True)
-        _write_json(s_dest / "summary.json", resummarize(summary))
         if (s_src / "pool_scores.json").is_file():
             _write_json(
                 s_dest / "pool_scores.json", json.loads((s_src / "pool_scores.json").read_text())
@@ -199,6 +199,9 @@ def export(
                 raise SystemExit(
                     f"{strategy}/seed{seed}: the thinned log's summary differs from the full log's"
                 )
+        # The threshold fields by today's test (a run may predate it), then today's aggregate.
+        fresh = refresh_threshold_fields(summary, s_dest)
+        _write_json(s_dest / "summary.json", resummarize(fresh))
     record = {
         # abspath, not resolve: a runs/ that links outside the checkout stays runs/...
         "from": relative([os.path.abspath(p) for p in srcs]),

@@ -24,7 +24,8 @@ and on every pool task, and writes ``DIR/summary.json``:
   (:func:`jaxcl.target_outcomes.strategy_outcomes`).
 
 :func:`paired_comparisons` sets ``complexity`` against each other strategy on the same seeds
-(bootstrap CIs of the paired differences of time to threshold, final success and AUC).
+(bootstrap CIs of the paired differences of time to threshold, final success, gap closed and
+AUC).
 :func:`comparison_markdown` and :func:`comparison_text` lay the aggregates out as a markdown table
 (several strategies, with the paired differences) and as the console table of
 ``jaxcl curriculum`` (one strategy).
@@ -58,6 +59,7 @@ from jaxcl.curriculum import STRATEGIES, SchedulerConfig, check_strategy, order_
 from jaxcl.curriculum import completion_rate as _completion_rate
 from jaxcl.evaluation import FINAL_EVAL_SEED, ceiling_rows, final_evaluation
 from jaxcl.intervals import mean_ci, rate_ci
+from jaxcl.outcomes import exceeds
 from jaxcl.target_outcomes import paired_comparisons, seed_outcomes
 from jaxcl.tasks import SpreadTask, load_suite
 from jaxcl.training import StopSignals, TrainConfig, read_jsonl, train, train_group, uses_jax
@@ -377,6 +379,49 @@ def add_missing_fields(summary: Mapping, folder: str | Path) -> dict:
     return {**summary, "per_seed": rows}
 
 
+#: summarize_run fields that depend on the threshold test (refresh_threshold_fields).
+THRESHOLD_FIELDS = (
+    "steps_to_threshold",
+    "episodes_to_threshold",
+    "time_to_threshold",
+    "threshold_observed",
+    "completion_rate",
+)
+
+
+def refresh_threshold_fields(summary: Mapping, folder: str | Path | Mapping[int, Path]) -> dict:
+    """``summary`` whose per-seed :data:`THRESHOLD_FIELDS` are recomputed from each seed's log
+    by today's :func:`summarize_run`; every other field is kept.
+
+    Why: summaries written before 2026-12-18 compared success rates logged as float32 by the JAX
+    programs with a plain ``>``, so an evaluation at 12/20 (logged 0.6000000238) counted as above
+    0.6 — which the JAX scheduler, comparing in float32, never did. The test is now
+    :func:`jaxcl.outcomes.exceeds`. Idempotent; a summary written since comes back unchanged.
+
+    Args:
+        summary: a strategy's ``summary.json``.
+        folder: the strategy folder holding ``seed<k>/metrics.jsonl`` (or its ``.gz``), or a
+            ``{seed: strategy folder}`` map (seeds exported from several programs).
+
+    Raises:
+        ValueError: a seed's log is missing (named).
+    """
+    pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
+    rows = []
+    for row in summary["per_seed"]:
+        base = folder[row["seed"]] if isinstance(folder, Mapping) else folder
+        log = Path(base) / f"seed{row['seed']}" / "metrics.jsonl"
+        if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
+            raise ValueError(
+                f"{log}: missing, so seed {row['seed']}'s threshold fields cannot be checked"
+            )
+        fresh = summarize_run(
+            log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
+        )
+        rows.append({**row, **{k: fresh[k] for k in THRESHOLD_FIELDS}})
+    return {**summary, "per_seed": rows}
+
+
 def summarize_run(
     metrics_path: str | Path,
     pool_names: Sequence[str],
@@ -411,7 +456,7 @@ def summarize_run(
     if not target_evals:
         raise ValueError(f"{metrics_path}: no evaluation of the target {target!r}")
     final = target_evals[-1]
-    reached = next((r for r in target_evals if r["success_rate"] > threshold), None)
+    reached = next((r for r in target_evals if exceeds(r["success_rate"], threshold)), None)
     best = {name: 0.0 for name in pool_names}
     for r in evals:
         if r["task"] in best:
@@ -482,6 +527,7 @@ __all__ = [
     "STRATEGIES",
     "ComparisonConfig",
     "add_missing_fields",
+    "refresh_threshold_fields",
     "aggregate",
     "budget_warning",
     "comparison_markdown",

@@ -4,7 +4,8 @@ The statistics of the curriculum comparison's primary and secondary outcomes (is
 Table III; DESIGN.md §5), each one concept:
 
 * :func:`time_to_threshold` — env steps until an evaluated success curve first exceeds the
-  threshold (strict ``>``, the paper's advance rule), censored at the budget when it never does.
+  threshold (strict ``>``, the paper's advance rule, tested by :func:`exceeds`), censored at the
+  budget when it never does.
 * :func:`kaplan_meier` — the product-limit survival curve of such times, its median and a
   Brookmeyer–Crowley confidence interval for the median (Greenwood variance, log-log scale).
 * :func:`restricted_times` — censored times as the restricted time ``min(T, tau)``, the input of
@@ -67,6 +68,22 @@ def _curve(steps, success) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
+#: How far a success rate must exceed the threshold to count as above it. Rates logged by the JAX
+#: programs are float32 values (12/20 is logged as 0.6000000238418579), and the JAX scheduler
+#: compares in float32, where 12/20 is not above 0.6; read back as float64 such a rate would pass a
+#: plain ``>``. 1e-6 is far above float32 rounding of a rate in [0, 1] (<= 6e-8) and far below the
+#: smallest step of a rate k/E (1e-5 for E <= 10^5 episodes).
+RATE_SLACK = 1e-6
+
+
+def exceeds(rate, threshold: float):
+    """``rate > threshold`` for success rates, float32-logged ones included (:data:`RATE_SLACK`):
+    ``exceeds(np.float32(0.6), 0.6)`` is False, ``exceeds(13 / 20, 0.6)`` True. Works
+    elementwise on arrays (returns a bool array) and on scalars (returns a bool)."""
+    out = np.asarray(rate, dtype=np.float64) > threshold + RATE_SLACK
+    return bool(out) if out.ndim == 0 else out
+
+
 class ThresholdTime(NamedTuple):
     """One run's time to threshold."""
 
@@ -81,9 +98,11 @@ def time_to_threshold(
 ) -> ThresholdTime:
     """Env steps at which an evaluated success curve first exceeds ``threshold``.
 
-    The crossing is strict (``success > threshold``), as the curriculum's advance rule: a curve
-    that touches the threshold without passing it has not crossed. A curve that never crosses is
-    censored at ``budget`` (or at its last evaluation when ``budget`` is None).
+    The crossing is strict (``success > threshold``, :func:`exceeds`), as the curriculum's
+    advance rule: a curve that touches the threshold without passing it has not crossed, and a
+    float32-logged 12/20 is 0.6. A curve that never crosses by ``budget`` (or by its last
+    evaluation when ``budget`` is None) is censored there; an evaluation past the budget does
+    not count.
 
     Example::
 
@@ -91,6 +110,8 @@ def time_to_threshold(
         ThresholdTime(time=300.0, observed=True)
         >>> time_to_threshold([100, 200, 300], [0.2, 0.6, 0.6], budget=400)
         ThresholdTime(time=400.0, observed=False)
+        >>> time_to_threshold([100, 200], [0.2, 0.9], budget=150)
+        ThresholdTime(time=150.0, observed=False)
 
     Args:
         steps: ``[E]`` env steps of each evaluation, non-decreasing.
@@ -105,7 +126,7 @@ def time_to_threshold(
     x, y = _curve(steps, success)
     if budget is not None and not budget >= 0:
         raise ValueError(f"budget: expected >= 0 env steps, got {budget}")
-    above = np.flatnonzero(y > threshold)
+    above = np.flatnonzero(exceeds(y, threshold) & (budget is None or x <= budget))
     if above.size:
         return ThresholdTime(float(x[above[0]]), True)
     return ThresholdTime(float(x[-1] if budget is None else budget), False)
@@ -138,9 +159,11 @@ def success_auc(steps, success, budget: float | None = None) -> float:
     end = float(x[-1] if budget is None else budget)
     if not end > 0:
         raise ValueError(f"budget: expected > 0 env steps, got {end}")
-    inside = x[(x > 0) & (x < end)]
-    knots = np.concatenate([[0.0], inside, [end]])  # every kink of the piecewise-linear curve
-    values = np.interp(knots, x, y)  # np.interp holds the end values outside [x[0], x[-1]]
+    inside = (x > 0) & (x < end)
+    # Every kink of the piecewise-linear curve; a repeated step is a jump (a zero-width segment),
+    # and np.interp holds the end values outside [x[0], x[-1]].
+    knots = np.concatenate([[0.0], x[inside], [end]])
+    values = np.concatenate([[np.interp(0.0, x, y)], y[inside], [np.interp(end, x, y)]])
     return float(np.sum(np.diff(knots) * (values[1:] + values[:-1]) / 2) / end)
 
 
@@ -255,12 +278,14 @@ def kaplan_meier(times, observed, confidence: float = 0.95) -> KaplanMeier:
 def _loglog_band(
     survival: np.ndarray, greenwood: np.ndarray, z: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pointwise ``[lower, upper]`` of S on the log(−log S) scale; exact at S = 1 and S = 0."""
+    """Pointwise ``[lower, upper]`` of S on the log(−log S) scale: exact at S = 1; at S = 0 the
+    band is undefined (R gives NA) and is taken as ``[0, 1]``, so a last event that empties the
+    risk set cannot end the median's CI (its upper end is then beyond follow-up)."""
     inner = (survival > 0) & (survival < 1)
     log_s = np.log(np.where(inner, survival, 0.5))  # double-where: finite off the interior
     se = np.sqrt(np.where(inner, greenwood, 0.0)) / np.abs(log_s)
     lower = np.where(inner, survival ** np.exp(z * se), survival)
-    upper = np.where(inner, survival ** np.exp(-z * se), survival)
+    upper = np.where(inner, survival ** np.exp(-z * se), np.where(survival > 0, survival, 1.0))
     return lower, upper
 
 

@@ -144,8 +144,9 @@ def paired_comparisons(
     ``time_after_arrival`` (exploratory, not a pre-set outcome) is that restricted time minus
     the env steps trained before the scheduler first moved to the target
     (``target_arrival_steps`` of :func:`jaxcl.compare.summarize_run`): whether the steps spent on
-    the pool bought a faster start on the target. It is None for pairs where either run has no
-    arrival (``random`` samples its tasks; older summaries).
+    the pool bought a faster start on the target. A measure is None as a whole when any run of
+    any pair lacks it (``time_after_arrival`` against ``random``, which samples its tasks and has
+    no arrival; older summaries).
 
     Args:
         summaries: :func:`jaxcl.compare.run_comparison` results of one pool; incomplete ones
@@ -158,8 +159,8 @@ def paired_comparisons(
         One dict per other strategy, in ``summaries`` order: ``{"reference", "strategy",
         "seeds" (the common seeds), "n_pairs", "time_to_threshold", "final_success",
         "gap_closed", "target_auc", "time_after_arrival"}``, each measure ``{"difference",
-        "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when no pair has it
-        (older summaries).
+        "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when any pair lacks
+        it (see above).
         Empty when ``reference`` is not among the summaries.
 
     Raises:

@@ -17,6 +17,7 @@ from jaxcl.compare import (
     mean_ci,
     merge_summaries,
     paired_comparisons,
+    refresh_threshold_fields,
     resummarize,
     run_comparison,
     seed_progress,
@@ -134,6 +135,44 @@ def test_summarize_run_reads_thresholds_completion_and_final(tmp_path):
     row = summarize_run(tmp_path / "m.jsonl", pool, "t", threshold=0.7, budget_steps=40)
     assert row["steps_to_threshold"] is None
     assert row["time_to_threshold"] == 40 and row["threshold_observed"] is False
+
+
+def _f32_run(folder, target_rates, pool_rate):
+    """A seed folder whose log holds float32-logged rates, as the JAX programs write them."""
+    folder.mkdir(parents=True)
+    recs = [{"type": "episode", "episode": 0, "task": "a", "env_steps": 10}]
+    for i, rate in enumerate(target_rates):
+        recs.append({"type": "eval", "task": "t", "episodes_done": i + 1, "env_steps": 10 * (i + 1),
+                     "return_mean": -1.0, "success_rate": float(np.float32(rate))})  # fmt: skip
+    recs.append({"type": "eval", "task": "a", "episodes_done": 1, "env_steps": 10,
+                 "return_mean": -1.0, "success_rate": float(np.float32(pool_rate))})  # fmt: skip
+    return _write(folder / "metrics.jsonl", recs)
+
+
+def test_float32_rates_at_the_threshold_do_not_count_and_old_summaries_are_refreshed(tmp_path):
+    """12/20 logged as float32 (0.6000000238) is not above 0.6, as in the JAX scheduler; a
+    summary written with the old plain ``>`` gets its threshold fields recomputed from the log,
+    every other field kept; a current summary comes back unchanged; a missing log is named."""
+    log = _f32_run(tmp_path / "s" / "seed0", [12 / 20, 12 / 20, 13 / 20], 12 / 20)
+    row = summarize_run(log, ["a", "t"], "t", budget_steps=40)
+    assert row["steps_to_threshold"] == 30 and row["time_to_threshold"] == 30
+    assert row["completion_rate"] == 0.5  # t passed (13/20), a only touched 0.6
+    _f32_run(tmp_path / "s" / "seed1", [12 / 20], 12 / 20)
+    old_rule = {"steps_to_threshold": 10, "episodes_to_threshold": 1, "time_to_threshold": 10,
+                "threshold_observed": True, "completion_rate": 1.0, "gap_closed": 0.5}  # fmt: skip
+    summary = {"order": ["a", "t"], "target": "t", "threshold": 0.6, "budget_steps": 40,
+               "per_seed": [{"seed": 0, **old_rule}, {"seed": 1, **old_rule}]}  # fmt: skip
+    fresh = refresh_threshold_fields(summary, tmp_path / "s")
+    s0, s1 = fresh["per_seed"]
+    fields = ("time_to_threshold", "threshold_observed", "steps_to_threshold", "completion_rate")
+    assert [s0[k] for k in fields] == [30, True, 30, 0.5]
+    assert [s1[k] for k in fields] == [40, False, None, 0.0]
+    assert s0["gap_closed"] == s1["gap_closed"] == 0.5
+    assert refresh_threshold_fields(fresh, tmp_path / "s") == fresh
+    # Seeds from several programs: a {seed: folder} map.
+    assert refresh_threshold_fields(summary, {0: tmp_path / "s", 1: tmp_path / "s"}) == fresh
+    with pytest.raises(ValueError, match=r"seed0.*metrics.jsonl: missing"):
+        refresh_threshold_fields(summary, tmp_path / "elsewhere")
 
 
 def test_summarize_run_target_arrival(tmp_path):
@@ -587,8 +626,9 @@ def test_older_summaries_get_the_missing_fields_from_their_logs(tmp_path):
     (thinned, gzipped) logs; what it had stays as it was; a current row is left alone; a missing
     log is named."""
     folder = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax" / "target"
+    late = ("time_to_threshold", "threshold_observed", "target_auc", "target_arrival_steps")
     old = json.loads((folder / "summary.json").read_text())
-    assert all("time_to_threshold" not in r for r in old["per_seed"])
+    old["per_seed"] = [{k: v for k, v in r.items() if k not in late} for r in old["per_seed"]]
     new = add_missing_fields(old, folder)
     for before, after in zip(old["per_seed"], new["per_seed"], strict=True):
         assert {k: after[k] for k in before} == before

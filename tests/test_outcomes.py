@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 import jaxcl.outcomes as outcomes
 from jaxcl.outcomes import (
+    exceeds,
     kaplan_meier,
     paired_bootstrap,
     restricted_times,
@@ -42,6 +43,24 @@ def test_never_crossing_is_censored_at_the_budget():
     assert time_to_threshold(steps, success, threshold=0.5) == (100.0, True)
 
 
+def test_float32_logged_rates_at_the_threshold_do_not_cross():
+    """The JAX programs log float32 rates: 12/20 reads back as 0.6000000238 > 0.6. The JAX
+    scheduler compares in float32 and does not advance at 12/20; the outcome must agree."""
+    logged = float(np.float32(12 / 20))
+    assert logged > 0.6  # the trap
+    assert time_to_threshold([1, 2], [logged, 0.0], budget=3) == (3.0, False)
+    assert time_to_threshold([1, 2], [logged, float(np.float32(13 / 20))]) == (2.0, True)
+    assert exceeds(logged, 0.6) is False and exceeds(13 / 20, 0.6) is True
+    assert exceeds(np.float32([0.6, 0.65, 0.55]), 0.6).tolist() == [False, True, False]
+    # The smallest step of a rate over 10^5 episodes still counts.
+    assert exceeds(0.6 + 1e-5, 0.6) is True
+
+
+def test_a_crossing_after_the_budget_is_censored_at_the_budget():
+    assert time_to_threshold([100, 200], [0.0, 0.9], budget=150) == (150.0, False)
+    assert time_to_threshold([100, 200], [0.0, 0.9], budget=200) == (200.0, True)
+
+
 def test_time_to_threshold_bad_input_names_the_field():
     with pytest.raises(ValueError, match="steps and success: lengths differ"):
         time_to_threshold([1, 2], [0.1])
@@ -69,6 +88,8 @@ def test_success_auc_by_hand():
     assert success_auc([0, 200], [0.0, 1.0], budget=100) == pytest.approx(0.25)
     # No budget: up to the last evaluation, (0.5 * 200) / 200.
     assert success_auc([0, 200], [0.0, 1.0]) == pytest.approx(0.5)
+    # A repeated step is a jump: 0 until 100, then 1: (0 * 100 + 1 * 100) / 200.
+    assert success_auc([100, 100, 200], [0.0, 1.0, 1.0], budget=200) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="budget"):
         success_auc([0, 1], [0.0, 1.0], budget=0)
 
@@ -170,6 +191,15 @@ def test_median_censored_when_fewer_than_half_cross():
     # Nobody crosses: no step at all.
     none = kaplan_meier([300, 300], [False, False])
     assert none.times.size == 0 and none.median is None and none.median_ci == (None, None)
+
+
+def test_median_ci_is_open_when_the_last_event_empties_the_risk_set():
+    """At S = 0 the log-log band is undefined (R: NA), so the last event time cannot be the CI's
+    upper end: one seed, or every seed crossing, leaves it beyond follow-up."""
+    assert kaplan_meier([5], [1]).median_ci == (5.0, None)
+    km = kaplan_meier([1, 2, 3, 4], [1, 1, 1, 1])
+    assert km.median == 2.0 and km.median_ci[1] is None
+    assert km.band_lower[-1] == 0.0 and km.band_upper[-1] == 1.0
 
 
 def test_kaplan_meier_bad_input_names_the_field():

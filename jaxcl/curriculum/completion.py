@@ -2,13 +2,16 @@
 
 Decision: a task counts as *completed* when its evaluated success rate is **strictly greater** than
 the threshold, the same comparison the scheduler uses to advance (paper: "success rate > 0.6"). A
-task evaluated at exactly 0.6 has not been completed, just as it would not have been passed.
+task evaluated at exactly 0.6 has not been completed, just as it would not have been passed; the
+test is :func:`jaxcl.outcomes.exceeds`, so a float32-logged 12/20 (0.6000000238) is 0.6 too.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+
+from jaxcl.outcomes import exceeds
 
 
 def completion_rate(
@@ -63,5 +66,5 @@ def completion_rate(
         rate = float(rate)
         if not (math.isfinite(rate) and 0.0 <= rate <= 1.0):
             raise ValueError(f"per_task_eval_success[{name!r}]: must be in [0, 1], got {rate}")
-        completed += rate > threshold
+        completed += exceeds(rate, threshold)
     return completed / len(names)

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from jaxcl.curriculum import completion_rate
@@ -17,7 +18,9 @@ def test_hand_cases():
 
 def test_threshold_is_strict_like_the_advance_rule():
     assert completion_rate({"a": 0.6}, ["a"]) == 0.0
-    assert completion_rate({"a": 0.6 + 1e-9}, ["a"]) == 1.0
+    assert completion_rate({"a": 0.6 + 1e-5}, ["a"]) == 1.0  # 6/10 + 1/10^5 of a step
+    # A float32-logged 12/20 (0.6000000238 as a float) is 0.6, as in the JAX scheduler.
+    assert completion_rate({"a": float(np.float32(12 / 20))}, ["a"]) == 0.0
     assert completion_rate({"a": 0.5, "b": 0.4}, ["a", "b"], threshold=0.45) == 0.5
     # threshold 0: any success counts; threshold 1: nothing can exceed it.
     assert completion_rate({"a": 0.01, "b": 0.0}, ["a", "b"], threshold=0.0) == 0.5
