@@ -43,6 +43,20 @@ RATE_ENVELOPE = "wider of wilson (pooled trials) and student-t over seeds, clipp
 Z975 = 1.959963984540054
 
 
+def t975(df: int) -> float:
+    """Student-t 0.975 quantile: the table to 30 degrees of freedom, then the Cornish–Fisher
+    expansion in 1/df (Abramowitz & Stegun 26.7.5; error < 1e-4 from df 31 on)."""
+    if df < 1:
+        raise ValueError(f"df: expected >= 1 degrees of freedom, got {df}")
+    if df <= len(T975):
+        return T975[df - 1]
+    z = Z975
+    g1 = (z**3 + z) / 4
+    g2 = (5 * z**5 + 16 * z**3 + 3 * z) / 96
+    g3 = (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384
+    return z + g1 / df + g2 / df**2 + g3 / df**3
+
+
 def mean_ci(values: Sequence[float | None]) -> dict:
     """Mean, sample std and Student-t 95 % CI of the non-None values (``n`` = how many).
 
@@ -59,7 +73,7 @@ def mean_ci(values: Sequence[float | None]) -> dict:
     if n == 1:
         return out
     std = float(v.std(ddof=1))
-    half = (T975[n - 2] if n - 1 <= len(T975) else 1.96) * std / math.sqrt(n)
+    half = t975(n - 1) * std / math.sqrt(n)
     return {**out, "std": std, "ci95": [out["mean"] - half, out["mean"] + half]}
 
 
@@ -138,4 +152,4 @@ def rate_ci(rates: Sequence[float | None], trials: Sequence[int | None]) -> dict
     }
 
 
-__all__ = ["RATE_ENVELOPE", "T975", "Z975", "mean_ci", "rate_ci", "wilson_interval"]
+__all__ = ["RATE_ENVELOPE", "T975", "Z975", "mean_ci", "rate_ci", "t975", "wilson_interval"]

@@ -243,6 +243,21 @@ def test_mean_ci_student_t():
     assert mean_ci([None])["mean"] is None and mean_ci([5.0])["ci95"] == [None, None]
 
 
+def test_t_quantile_beyond_the_table_matches_scipy():
+    """Above 30 degrees of freedom the quantile was 1.96 (4 % too narrow at df 31)."""
+    from scipy.stats import t
+
+    from jaxcl.intervals import t975
+
+    for df in (1, 2, 9, 30, 31, 40, 99, 1000):
+        assert t975(df) == pytest.approx(t.ppf(0.975, df), abs=5e-4)  # the table: 3 decimals
+    v = np.arange(40.0)
+    half = t.ppf(0.975, 39) * v.std(ddof=1) / math.sqrt(40)
+    assert mean_ci(list(v))["ci95"] == pytest.approx([v.mean() - half, v.mean() + half], rel=1e-6)
+    with pytest.raises(ValueError, match="df"):
+        t975(0)
+
+
 def test_aggregate_counts_seeds_reaching_threshold():
     rows = [
         {"final_return": -1.0, "steps_to_threshold": 100},
