@@ -151,8 +151,24 @@ def fit_weights(
     return _fit(comp, diff, grid, prior_arr)
 
 
+def _scores(comp: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``comp @ weights`` row by row as an elementwise product and a sum over the last axis, so
+    tasks with equal components get bit-equal scores (a BLAS matrix product may round two equal
+    rows differently, and ties decide ranks and placements).
+
+    Args:
+        comp: ``[K, 3]``. weights: ``[3]`` or ``[G, 3]``.
+
+    Returns:
+        ``[K]``, or ``[G, K]`` for a grid of weights.
+    """
+    if weights.ndim == 1:
+        return (comp * weights).sum(axis=-1)
+    return (weights[:, None, :] * comp[None, :, :]).sum(axis=-1)
+
+
 def _fit(comp: np.ndarray, diff: np.ndarray, grid: np.ndarray, prior: np.ndarray) -> WeightFit:
-    scores = grid @ comp.T  # [G, K]
+    scores = _scores(comp, grid)  # [G, K]
     rhos = spearman_rows(scores, rank_rows(diff)[None, :])  # [G]
     i = _best(rhos, grid, prior)
     return WeightFit(weights=grid[i].copy(), rho=float(rhos[i]))
@@ -209,9 +225,9 @@ def leave_one_out(
         train = np.arange(k_tasks) != k  # [K] True = in this fold's training set
         fit = _fit(comp[train], diff[train], grid, prior_arr)
         weights[k] = fit.weights
-        preds[k] = comp[k] @ fit.weights
-        train_scores = comp[train] @ fit.weights  # [K-1]
-        u = _placement(preds[k], train_scores)
+        scores = _scores(comp, fit.weights)  # [K], one computation: ties stay ties
+        preds[k] = scores[k]
+        u = _placement(preds[k], scores[train])
         v = _placement(diff[k], diff[train])
         errors[k] = abs(u - v)
     rho = float(spearman_rows(preds, diff)) if np.ptp(preds) > 0 else float("nan")

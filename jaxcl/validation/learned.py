@@ -191,7 +191,8 @@ def no_gap_reason(refs: dict[str, dict]) -> str | None:
 
     With ``local_ratio = 1`` Simple Spread's reward keeps only the collision penalty, and the
     assignment controller, which drives agents through each other, can score *below* random
-    (measured on spread-n2-m2-lr1.0: −1.17 vs −0.50): gap closed is then no measure of the task.
+    (spread-n2-m2-lr1.0 in the committed learned-difficulty run, 500 episodes: −0.67 vs −0.28):
+    gap closed is then no measure of the task.
     """
     r, a = refs["random"], refs["assignment"]
     gap = a["return_mean"] - r["return_mean"]

@@ -159,3 +159,35 @@ def test_bad_inputs():
         leave_one_out(np.zeros((3, 3)), np.arange(3.0))
     with pytest.raises(ValueError, match="step"):
         fit_weights(good, np.arange(5.0), step=0.07)
+
+
+def test_tasks_with_equal_components_tie_in_the_held_out_placement():
+    """Three N = 4 tasks of the learned-difficulty table share (H, I) and w_O = 0: their scores
+    must tie exactly (half a place each), whatever row they sit in. Scored once as a 1-D dot and
+    once in a BLAS matrix-vector product they differed in the last bit, which made a tie a win."""
+    h, i = 0.6319684737920761, 0.39029082119464875
+    comp = np.array([[0, 0, 0], [0, 0.3267042823135853, 0.5], [0, 0.3267042823135853, 0],
+                     [h, i, 0.5], [h, i, 0], [h, i, 0]])  # fmt: skip
+    diff = np.array([0.01, 0.05, 0.15, 0.60, 0.74, 0.70])
+    # Reference: the placement of each held-out task among its fold, with ties decided on the
+    # components themselves (equal rows under weights with w_O = 0 tie exactly).
+    held = leave_one_out(comp, diff)
+    errors = []
+    for k in range(6):
+        w = held.weights_per_fold[k]
+        assert w[2] == 0.0
+        others = [j for j in range(6) if j != k]
+        key = [tuple(comp[j, :2]) for j in range(6)]
+        score = {j: float(comp[j, :2] @ w[:2]) for j in range(6)}
+        below = sum(score[j] < score[k] and key[j] != key[k] for j in others)
+        ties = sum(key[j] == key[k] for j in others)
+        u = (below + 0.5 * ties) / 5
+        v = (
+            sum(diff[j] < diff[k] for j in others) + 0.5 * sum(diff[j] == diff[k] for j in others)
+        ) / 5
+        errors.append(abs(u - v))
+    assert held.mean_rank_error == pytest.approx(np.mean(errors))
+    for perm in ([5, 4, 3, 2, 1, 0], [3, 0, 4, 1, 5, 2]):  # the row a task sits in does not matter
+        assert leave_one_out(comp[perm], diff[perm]).mean_rank_error == pytest.approx(
+            np.mean(errors)
+        )
