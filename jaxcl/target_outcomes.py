@@ -230,13 +230,18 @@ def _paired(key: str, a: Sequence[Mapping], b: Sequence[Mapping], budget, n_boot
 
 def km_median_text(km: Mapping | None, digits: int = 0) -> str:
     """``"7000 [5000, 9000]"`` / ``"7000 [5000, > 15000]"`` (CI's upper end beyond follow-up) /
-    ``"not reached (> 15000)"`` (median censored); ``"—"`` without data."""
+    ``"not reached (> 15000)"`` (median censored; ``"not reached (> 15000; CI from 9000)"`` when
+    the CI's lower end is known); ``"—"`` without data."""
     if km is None:
         return "—"
     follow = f"> {km['follow_up']:.{digits}f}"
-    if km["median"] is None:
-        return f"not reached ({follow})"
     lo, hi = km["median_ci95"]
+    if km["median"] is None:
+        return (
+            f"not reached ({follow})"
+            if lo is None
+            else f"not reached ({follow}; CI from {lo:.{digits}f})"
+        )
     hi_text = follow if hi is None else f"{hi:.{digits}f}"
     return f"{km['median']:.{digits}f} [{lo:.{digits}f}, {hi_text}]"
 
@@ -275,7 +280,7 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
         if t is None
         else (
             " (restricted mean: a seed that never exceeds the threshold counts as the budget, "
-            f"{t['restricted_to']:g} env steps; negative = {ref} gets there sooner)"
+            f"{t['restricted_to']:.0f} env steps; negative = {ref} gets there sooner)"
         )
     )
     head = [

@@ -301,7 +301,13 @@ def test_aggregate_reports_the_censored_time_to_threshold():
     km = aggregate(rows, budget_steps=1000)["time_to_threshold_km"]
     assert km["median"] is None and not km["median_reached"]
     text = comparison_text(_strategy("complexity", [0, 1, 2, 3], rows))
-    assert "not reached (> 1000)" in text and "3/4" in text
+    assert "not reached (> 1000; CI from 200)" in text and "3/4" in text
+    # A median not reached whose CI's lower end is known keeps that end.
+    from jaxcl.target_outcomes import km_median_text
+
+    half = {"median": None, "median_ci95": [900.0, None], "follow_up": 1000.0}
+    assert km_median_text(half) == "not reached (> 1000; CI from 900)"
+    assert km_median_text({**half, "median_ci95": [None, None]}) == "not reached (> 1000)"
     # Rows without the new fields (old summaries): no KM, no restricted mean.
     old = aggregate([{"final_return": -1.0, "steps_to_threshold": None}])
     assert old["time_to_threshold_km"] is None and old["censored"] is None
