@@ -360,23 +360,36 @@ def add_missing_fields(summary: Mapping, folder: str | Path) -> dict:
     Raises:
         ValueError: a row lacks ``time_to_threshold`` and its seed's log is missing (named).
     """
-    pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
     rows = []
     for row in summary["per_seed"]:
-        log = Path(folder) / f"seed{row['seed']}" / "metrics.jsonl"
         if all(k in row for k in _LATE_FIELDS):
             rows.append(dict(row))
             continue
-        if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
+        fresh = _seed_summary(summary, folder, row["seed"])
+        if fresh is None:
             if "time_to_threshold" in row:  # only the exploratory arrival is missing: keep it
                 rows.append(dict(row))
                 continue
-            raise ValueError(f"{log}: missing, so seed {row['seed']}'s row cannot be completed")
-        fresh = summarize_run(
-            log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
-        )
+            raise ValueError(f"{_seed_log(folder, row['seed'])}: missing, so seed "
+                             f"{row['seed']}'s row cannot be completed")  # fmt: skip
         rows.append({**fresh, **row})
     return {**summary, "per_seed": rows}
+
+
+def _seed_log(folder: str | Path, seed: int) -> Path:
+    return Path(folder) / f"seed{seed}" / "metrics.jsonl"
+
+
+def _seed_summary(summary: Mapping, folder: str | Path, seed: int) -> dict | None:
+    """:func:`summarize_run` of one seed's log under ``folder`` with the summary's protocol;
+    None when the log (``metrics.jsonl`` or its ``.gz``) is missing."""
+    log = _seed_log(folder, seed)
+    if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
+        return None
+    pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
+    return summarize_run(
+        log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
+    )
 
 
 #: summarize_run fields that depend on the threshold test (refresh_threshold_fields).
@@ -389,35 +402,25 @@ THRESHOLD_FIELDS = (
 )
 
 
-def refresh_threshold_fields(summary: Mapping, folder: str | Path | Mapping[int, Path]) -> dict:
+def refresh_threshold_fields(summary: Mapping, folder: str | Path) -> dict:
     """``summary`` whose per-seed :data:`THRESHOLD_FIELDS` are recomputed from each seed's log
-    by today's :func:`summarize_run`; every other field is kept.
+    (``folder/seed<k>/metrics.jsonl`` or its ``.gz``) by today's :func:`summarize_run`; every
+    other field is kept.
 
     Why: summaries written before 2026-12-18 compared success rates logged as float32 by the JAX
     programs with a plain ``>``, so an evaluation at 12/20 (logged 0.6000000238) counted as above
     0.6 — which the JAX scheduler, comparing in float32, never did. The test is now
     :func:`jaxcl.outcomes.exceeds`. Idempotent; a summary written since comes back unchanged.
 
-    Args:
-        summary: a strategy's ``summary.json``.
-        folder: the strategy folder holding ``seed<k>/metrics.jsonl`` (or its ``.gz``), or a
-            ``{seed: strategy folder}`` map (seeds exported from several programs).
-
     Raises:
         ValueError: a seed's log is missing (named).
     """
-    pool = list(summary.get("complexity") or summary["order"])  # pool order, as run_comparison
     rows = []
     for row in summary["per_seed"]:
-        base = folder[row["seed"]] if isinstance(folder, Mapping) else folder
-        log = Path(base) / f"seed{row['seed']}" / "metrics.jsonl"
-        if not log.is_file() and not log.with_suffix(".jsonl.gz").is_file():
-            raise ValueError(
-                f"{log}: missing, so seed {row['seed']}'s threshold fields cannot be checked"
-            )
-        fresh = summarize_run(
-            log, pool, summary["target"], summary["threshold"], summary.get("budget_steps")
-        )
+        fresh = _seed_summary(summary, folder, row["seed"])
+        if fresh is None:
+            raise ValueError(f"{_seed_log(folder, row['seed'])}: missing, so seed "
+                             f"{row['seed']}'s threshold fields cannot be checked")  # fmt: skip
         rows.append({**row, **{k: fresh[k] for k in THRESHOLD_FIELDS}})
     return {**summary, "per_seed": rows}
 

@@ -169,8 +169,6 @@ def test_float32_rates_at_the_threshold_do_not_count_and_old_summaries_are_refre
     assert [s1[k] for k in fields] == [40, False, None, 0.0]
     assert s0["gap_closed"] == s1["gap_closed"] == 0.5
     assert refresh_threshold_fields(fresh, tmp_path / "s") == fresh
-    # Seeds from several programs: a {seed: folder} map.
-    assert refresh_threshold_fields(summary, {0: tmp_path / "s", 1: tmp_path / "s"}) == fresh
     with pytest.raises(ValueError, match=r"seed0.*metrics.jsonl: missing"):
         refresh_threshold_fields(summary, tmp_path / "elsewhere")
 
