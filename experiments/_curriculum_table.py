@@ -3,7 +3,9 @@ parsing and outputs).
 
 Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
 writes <out>/table.md (per strategy, then the paired differences complexity − each strategy over
-the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
+the same seeds), <out>/paired.json (those differences with their bootstrap CIs), <out>/paired_random.json (exploratory:
+uniform sampling − each strategy, written when `random` and a third strategy besides complexity
+are in the table, and appended to table.md),
 <out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
@@ -30,6 +32,7 @@ from jaxcl.compare import (
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
 from jaxcl.metadata import run_metadata, write_metadata
+from jaxcl.target_outcomes import paired_markdown
 from jaxcl.training.checkpoint import CheckpointStore
 
 SMOKE = dict(
@@ -212,6 +215,16 @@ def main(name, pool, strategies, defaults, doc):
     paired = paired_comparisons(summaries)
     (args.out / "paired.json").write_text(json.dumps(paired, indent=2) + "\n")
     table = comparison_markdown(summaries, paired=paired)
+    # Every other strategy against uniform sampling too (exploratory, added once the strong
+    # Table III was complete): is what beats `random` C's order, or ending on the target?
+    others = [s for s in summaries if s["strategy"] not in ("complexity", "random")]
+    if others and any(s["strategy"] == "random" for s in summaries):
+        vs_random = paired_comparisons(summaries, reference="random")
+        (args.out / "paired_random.json").write_text(json.dumps(vs_random, indent=2) + "\n")
+        lines = ["", "", "Exploratory: each strategy against uniform sampling."]
+        table = table.rstrip("\n") + "\n".join(lines + paired_markdown(vs_random)) + "\n"
+    else:  # a smaller --report must not leave an earlier table's comparison beside it
+        (args.out / "paired_random.json").unlink(missing_ok=True)
     (args.out / "table.md").write_text(table)
     dirs = {s: args.out / s for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")

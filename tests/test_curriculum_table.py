@@ -41,6 +41,26 @@ def test_report_rebuilds_the_table_without_training(tmp_path, monkeypatch):
     assert meta["report"]["strategies"] == ["complexity", "target"]
 
 
+def test_report_sets_every_strategy_against_uniform_sampling(tmp_path, monkeypatch):
+    out = tmp_path / "t3"
+    shutil.copytree(COMMITTED, out, ignore=shutil.ignore_patterns("*.png", "table.md"))
+    _report(monkeypatch, out, "--strategies", "complexity,random,target")
+    paired = {p["strategy"]: p for p in json.loads((out / "paired.json").read_text())}
+    vs_random = json.loads((out / "paired_random.json").read_text())
+    assert [p["strategy"] for p in vs_random] == ["complexity", "target"]
+    assert {p["reference"] for p in vs_random} == {"random"}
+    for key in ("final_success", "target_auc"):  # random − complexity = −(complexity − random)
+        assert vs_random[0][key]["difference"] == pytest.approx(
+            -paired["random"][key]["difference"]
+        )
+    table = (out / "table.md").read_text()
+    assert "Exploratory: each strategy against uniform sampling." in table
+    assert "Paired differences random − each strategy" in table
+    _report(monkeypatch, out, "--strategies", "complexity,random")  # nothing beyond complexity
+    assert "uniform sampling" not in (out / "table.md").read_text()
+    assert not (out / "paired_random.json").exists()
+
+
 def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):
     out = tmp_path / "t3"
     shutil.copytree(COMMITTED / "complexity", out / "complexity")
