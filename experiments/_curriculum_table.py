@@ -3,9 +3,9 @@ parsing and outputs).
 
 Runs every strategy on one pool with identical settings (jaxcl.compare.run_strategies), then
 writes <out>/table.md (per strategy, then the paired differences complexity − each strategy over
-the same seeds), <out>/paired.json (those differences with their bootstrap CIs), <out>/paired_random.json (exploratory:
-uniform sampling − each strategy, written when `random` and a third strategy besides complexity
-are in the table, and appended to table.md),
+the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
+<out>/paired_random.json (exploratory: uniform sampling − each strategy, written when `random` and
+a third strategy besides complexity are in the table, and appended to table.md),
 <out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same

@@ -10,6 +10,7 @@ import pytest
 
 EXPERIMENTS = Path(__file__).parents[1] / "experiments"
 COMMITTED = EXPERIMENTS / "results" / "table3_spread_jax"
+HARD = EXPERIMENTS / "results" / "table3_spread_hard"
 
 
 def _report(monkeypatch, out, *extra):
@@ -42,17 +43,15 @@ def test_report_rebuilds_the_table_without_training(tmp_path, monkeypatch):
 
 
 def test_report_sets_every_strategy_against_uniform_sampling(tmp_path, monkeypatch):
-    out = tmp_path / "t3"
-    shutil.copytree(COMMITTED, out, ignore=shutil.ignore_patterns("*.png", "table.md"))
+    out = tmp_path / "t3"  # the hard pool: its gap-closed differences are not 0
+    shutil.copytree(HARD, out, ignore=shutil.ignore_patterns("*.png", "table.md", "reverse"))
     _report(monkeypatch, out, "--strategies", "complexity,random,target")
     paired = {p["strategy"]: p for p in json.loads((out / "paired.json").read_text())}
     vs_random = json.loads((out / "paired_random.json").read_text())
     assert [p["strategy"] for p in vs_random] == ["complexity", "target"]
     assert {p["reference"] for p in vs_random} == {"random"}
-    for key in ("final_success", "target_auc"):  # random − complexity = −(complexity − random)
-        assert vs_random[0][key]["difference"] == pytest.approx(
-            -paired["random"][key]["difference"]
-        )
+    gap = vs_random[0]["gap_closed"]["difference"]  # random − complexity = −(complexity − random)
+    assert gap < 0 and gap == pytest.approx(-paired["random"]["gap_closed"]["difference"])
     table = (out / "table.md").read_text()
     assert "Exploratory: each strategy against uniform sampling." in table
     assert "Paired differences random − each strategy" in table
