@@ -50,7 +50,6 @@ holding every seed's learner state, replay ring, keys and scheduler state, in
 several). Saves are atomic (see :mod:`jaxcl.training.checkpoint`); a resumed run continues
 bit-exactly (the env state at a chunk boundary is between episodes, so nothing is lost), and each
 seed's ``metrics.jsonl`` is rewritten with the records before the restored step.
-SIGTERM/SIGINT finish the current chunk, save and return ``stopped``.
 
 Shape legend: ``S`` seeds, ``N`` agent slots, ``O`` slot obs, ``A`` actions, ``C`` replay
 capacity, ``K`` pool tasks, ``E`` episodes in a chunk, ``Q`` evaluated tasks, ``T`` steps.
@@ -97,7 +96,7 @@ from jaxcl.training.run_dir import (
     refuse_existing_run,
     write_config,
 )
-from jaxcl.training.runlog import RunLog, precedes_checkpoint, read_jsonl
+from jaxcl.training.runlog import RunLog, logged_rate, precedes_checkpoint, read_jsonl
 from jaxcl.training.signals import StopSignals, TrainingDiverged, kept_checkpoint_text
 
 #: Version of this path's checkpoint ``meta`` layout.
@@ -366,14 +365,14 @@ class JaxTrainer:
         """Writes one chunk's records to every seed's metrics.jsonl (host format)."""
         t = time.perf_counter()
         logs = jax.device_get(logs)
-        names = [c for c in self.configs[0].tasks]
+        c0 = self.configs[0]
+        names, target = list(c0.tasks), c0.target_task
+        n_eval, window = c0.eval_episodes, c0.scheduler.window
         order = self.prog.order
         eval_names = [names[k] for k in self.prog.eval_tasks]
-        target = self.configs[0].target_task
         active = np.flatnonzero(logs.active)
         e_first = int(self.ctr.episode) - len(active)
-        steps = self.prog.steps_per_episode
-        mcfg = self.prog.mcfg
+        steps, mcfg = self.prog.steps_per_episode, self.prog.mcfg
         bad = []
         for j, e in enumerate(active):
             episode = e_first + j
@@ -425,6 +424,7 @@ class JaxTrainer:
                     )
                 st = jax.tree.map(lambda x, e=e, s=s: x[e, s], logs.sched)
                 if int(st.reason) != js.REASON_NONE:
+                    fill = min(int(st.task_episodes), window)  # the window's episodes
                     log.write(
                         {
                             "type": "advance",
@@ -434,7 +434,7 @@ class JaxTrainer:
                             "to_task": order[int(st.to_index)],
                             "episode": episode,
                             "task_episodes": int(st.task_episodes),
-                            "success_rate": float(st.success_rate),
+                            "success_rate": logged_rate(st.success_rate, fill),
                         }
                     )
                 if logs.eval_done[e]:
@@ -446,10 +446,10 @@ class JaxTrainer:
                             "env_steps": env_steps,
                             "task": name,
                             "target": name == target,
-                            "episodes": self.configs[0].eval_episodes,
+                            "episodes": n_eval,
                             "return_mean": ret_mean,
                             "return_std": ret_std,
-                            "success_rate": succ,
+                            "success_rate": logged_rate(succ, n_eval),
                             "package_displacement": None,
                             "length_mean": float(steps),
                         }

@@ -32,6 +32,10 @@ Both loops (:mod:`jaxcl.training.host`, :mod:`jaxcl.training.jitted`) write the 
 * ``resume``: ``step`` (checkpoint restored), ``skipped`` (unreadable newer steps).
 * ``stop``: ``reason`` (``"nonfinite"``), ``update``, ``episode``, ``message``.
 
+Success rates are the exact float64 ``k / n`` of their episodes (:func:`logged_rate`). Logs written
+by the JAX path before 2026-12-21 hold float32 rates instead (12/20 as 0.6000000238418579); the
+readers of :mod:`jaxcl.outcomes` compare either kind correctly (:func:`jaxcl.outcomes.exceeds`).
+
 On resume the file is rewritten (atomically) with the records that precede the restored
 checkpoint (:func:`precedes_checkpoint`), so it reads like the log of an uninterrupted run.
 """
@@ -62,6 +66,20 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def logged_rate(rate: Any, n: int) -> float:
+    """A success rate of ``n`` episodes as it goes into a log: the exact float64 ``k / n``, also
+    for a float32 rate of a JAX program (12/20 is 0.6000000238418579 there, which a reader's
+    plain ``rate > 0.6`` counts as above 0.6; the JAX scheduler, comparing in float32, does not).
+
+    >>> import numpy as np
+    >>> logged_rate(np.float32(12 / 20), 20), logged_rate(np.float32(1 / 3), 3) == 1 / 3
+    (0.6, True)
+    """
+    if n < 1:
+        raise ValueError(f"n: a success rate needs n >= 1 episodes, got {n}")
+    return round(float(rate) * n) / n
 
 
 def stored_path(path: str | Path) -> Path:

@@ -113,11 +113,18 @@ def runs(tmp_path_factory):
     """The same tiny curriculum on both backends, and on JAX with seeds 0 and 1 in one program."""
     root = tmp_path_factory.mktemp("jt")
     host = train(jax_config(root / "host", backend="pettingzoo"))
-    single = train(jax_config(root / "jax"))
-    group = jt.train_group(
-        jt.same_seed_group(jax_config(root / "g"), [0, 1], root / "g"), root / "g"
-    )
+    real = jt.logged_rate  # a spy: which rates the JAX records send through it, with which n
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(jt, "logged_rate", lambda r, n: LOGGED_RATES.append(n) or real(r, n))
+        single = train(jax_config(root / "jax"))
+        group = jt.train_group(
+            jt.same_seed_group(jax_config(root / "g"), [0, 1], root / "g"), root / "g"
+        )
     return root, host, single, group
+
+
+#: ``n`` of every ``logged_rate`` call made while the ``runs`` fixture trained on JAX.
+LOGGED_RATES: list[int] = []
 
 
 def test_outputs_and_update_schedule_match_the_host_loop(runs):
@@ -161,6 +168,21 @@ def test_advances_are_logged_like_the_host(runs):
     first = adv[0]["episode"]
     tasks = [r["task"] for r in j if r["type"] == "episode"]
     assert tasks == ["tiny-n1-m1"] * (first + 1) + ["tiny-n2-m2"] * (11 - first)
+
+
+def test_every_logged_success_rate_is_the_exact_fraction_of_its_episodes(runs):
+    # A float32 rate read back as float64 can pass a reader's ``> 0.6`` that the program's own
+    # float32 comparison did not (12/20); every rate the JAX path logs goes through logged_rate
+    # (tested in test_runlog.py) with its episode count: eval_episodes, or the window's fill.
+    root = runs[0]
+    logs = [root / "jax", root / "g" / "seed0", root / "g" / "seed1"]
+    recs = [r for d in logs for r in read_jsonl(d / "metrics.jsonl")]
+    want = [r["episodes"] for r in recs if r["type"] == "eval"]
+    want += [min(r["task_episodes"], SCHED.window) for r in recs if r["type"] == "advance"]
+    assert sorted(LOGGED_RATES) == sorted(want) and len(want) == 3 * (8 + 1)
+    for r in recs:
+        if r["type"] == "eval":
+            assert r["success_rate"] * r["episodes"] == round(r["success_rate"] * r["episodes"])
 
 
 def test_seeds_in_one_program_equal_separate_runs(runs):

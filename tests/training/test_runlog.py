@@ -140,3 +140,19 @@ def test_thin_records_every_one_is_the_identity_and_zero_is_refused():
     assert thin_records(full, 1) == full
     with pytest.raises(ValueError, match="every"):
         thin_records(full, 0)
+
+
+def test_logged_rate_gives_back_the_exact_fraction_of_a_float32_rate():
+    from fractions import Fraction
+
+    from jaxcl.training.runlog import logged_rate
+
+    for n in (1, 2, 3, 5, 7, 20, 100, 999):
+        for k in range(n + 1):
+            got = logged_rate(np.float32(k) / np.float32(n), n)
+            assert got == k / n and Fraction(got) == Fraction(k / n), (k, n)
+    # The case that mattered: a float32 12/20 read back as float64 is above 0.6; logged it is not.
+    assert float(np.float32(12) / np.float32(20)) > 0.6
+    assert not logged_rate(np.float32(12) / np.float32(20), 20) > 0.6
+    with pytest.raises(ValueError, match="n: "):
+        logged_rate(0.0, 0)
