@@ -53,11 +53,7 @@ def _seed_dirs(strategy_dir: Path) -> list[Path]:
 
 
 def _target_curve(run_dir: Path, target: str) -> tuple[np.ndarray, np.ndarray]:
-    ev = [
-        r
-        for r in read_jsonl(run_dir / "metrics.jsonl")
-        if r.get("type") == "eval" and r["task"] == target
-    ]
+    ev = [r for r in read_jsonl(run_dir / "metrics.jsonl", types=("eval",)) if r["task"] == target]
     return (
         np.array([r["env_steps"] for r in ev], float),
         np.array([r["return_mean"] for r in ev], float),
@@ -120,9 +116,7 @@ def _eval_columns(seed_dirs: Sequence[Path], rows: Sequence[str]) -> tuple[np.nd
     cols: dict[float, dict] = {}
     for seed_dir in seed_dirs:
         evals = [
-            r
-            for r in read_jsonl(seed_dir / "metrics.jsonl")
-            if r.get("type") == "eval" and r["task"] in index
+            r for r in read_jsonl(seed_dir / "metrics.jsonl", types=("eval",)) if r["task"] in index
         ]
         last = max((r["episodes_done"] for r in evals), default=None)
         for r in evals:

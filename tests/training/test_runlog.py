@@ -156,3 +156,20 @@ def test_logged_rate_gives_back_the_exact_fraction_of_a_float32_rate():
     assert not logged_rate(np.float32(12) / np.float32(20), 20) > 0.6
     with pytest.raises(ValueError, match="n: "):
         logged_rate(0.0, 0)
+
+
+def test_reading_only_some_types_keeps_exactly_those_records(tmp_path):
+    path = tmp_path / "metrics.jsonl"
+    records = [
+        {"type": "episode", "episode": 0, "task": "eval"},  # the word, but not the type
+        {"type": "eval", "task": "t", "env_steps": 10},
+        {"type": "advance", "from_task": "eval", "to_task": "t"},
+        {"type": "eval", "task": "u", "env_steps": 20},
+        {"type": "update", "n": 3},
+    ]
+    _write(path, records)
+    assert read_jsonl(path, types=("eval",)) == [records[1], records[3]]
+    assert read_jsonl(path, types={"advance", "update"}) == [records[2], records[4]]
+    assert read_jsonl(path, types=()) == []
+    _gzip(path)  # the committed form: only metrics.jsonl.gz
+    assert read_jsonl(path, types=("eval",)) == [records[1], records[3]]
