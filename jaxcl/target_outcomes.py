@@ -158,9 +158,11 @@ def paired_comparisons(
     Returns:
         One dict per other strategy, in ``summaries`` order: ``{"reference", "strategy",
         "seeds" (the common seeds), "n_pairs", "time_to_threshold", "final_success",
-        "gap_closed", "target_auc", "time_after_arrival"}``, each measure ``{"difference",
-        "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when any pair lacks
-        it (see above).
+        "gap_closed", "target_auc", "time_after_arrival", "all_censored"}``, each measure
+        ``{"difference", "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when
+        any pair lacks it (see above). ``all_censored``: no run of either strategy exceeded the
+        threshold, so the time to threshold differs by 0 by construction and the time after
+        arrival only by the env steps trained before the target.
         Empty when ``reference`` is not among the summaries.
 
     Raises:
@@ -187,6 +189,9 @@ def paired_comparisons(
                        "n_pairs": len(seeds)}  # fmt: skip
         for key in PAIRED_MEASURES:
             entry[key] = _paired(key, a, b, budget, n_boot, seed)
+        entry["all_censored"] = bool(seeds) and not any(
+            r.get("threshold_observed", True) for r in (*a, *b)
+        )
         out.append(entry)
     return out
 
@@ -303,16 +308,25 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
         "|" + "---|" * len(head),
     ]
     for c in comparisons:
+        mark = " †" if c.get("all_censored") else ""
         row = [
             c["strategy"],
             str(c["n_pairs"]),
-            cell(c["time_to_threshold"], 0),
+            cell(c["time_to_threshold"], 0) + mark,
             cell(c["final_success"], 2),
             cell(c.get("gap_closed"), 3),
             cell(c["target_auc"], 3),
-            cell(c.get("time_after_arrival"), 0),
+            cell(c.get("time_after_arrival"), 0) + (mark if c.get("time_after_arrival") else ""),
         ]
         lines.append("| " + " | ".join(row) + " |")
+    if any(c.get("all_censored") for c in comparisons):
+        lines += [
+            "",
+            "† No seed of either strategy exceeded the threshold (all censored at the budget): "
+            "the time to threshold differs by 0 by construction, and the time after reaching "
+            "the target only by the env steps trained before it. These cells measure nothing "
+            "about learning.",
+        ]
     return lines
 
 

@@ -26,6 +26,7 @@ from jaxcl.compare import (
 )
 from jaxcl.curriculum import SchedulerConfig
 from jaxcl.intervals import RATE_ENVELOPE, rate_ci, wilson_interval
+from jaxcl.target_outcomes import paired_markdown
 
 COMMITTED = Path(__file__).parents[1] / "experiments" / "results" / "table3_spread_jax"
 
@@ -224,6 +225,32 @@ def test_paired_time_after_arrival():
                               _strategy("target", seeds, tgt)])  # fmt: skip
     assert "after reaching the target (exploratory)" in md
     assert f"| {want:+.0f} [" in md
+
+
+def test_pairs_that_are_all_censored_are_marked_as_measuring_nothing():
+    # No seed of complexity or target crosses (budget 1000); complexity arrives at 300. The
+    # time difference is 0 and the after-arrival one -300 by construction, and say so.
+    n = 4
+    comp = _outcome_rows([1000] * n, [False] * n, [0.0] * n, [0.0] * n, [0.4] * n)
+    tgt = _outcome_rows([1000] * n, [False] * n, [0.0] * n, [0.0] * n, [0.45] * n)
+    one = _outcome_rows([1000] * (n - 1) + [900], [False] * (n - 1) + [True], [0.0] * n,
+                        [0.0] * n, [0.45] * n)  # fmt: skip
+    for rows, arrival in ((comp, 300), (tgt, 0), (one, 0)):
+        for r in rows:
+            r["target_arrival_steps"] = arrival
+    seeds = list(range(n))
+    out = paired_comparisons([_strategy("complexity", seeds, comp), _strategy("target", seeds, tgt),
+                              _strategy("reverse", seeds, one)], n_boot=200)  # fmt: skip
+    by = {c["strategy"]: c for c in out}
+    assert by["target"]["all_censored"] and not by["reverse"]["all_censored"]
+    assert by["target"]["time_to_threshold"]["difference"] == 0
+    assert by["target"]["time_after_arrival"]["difference"] == pytest.approx(-300)
+    md = "\n".join(paired_markdown(out))
+    target_row = next(line for line in md.splitlines() if line.startswith("| target |"))
+    reverse_row = next(line for line in md.splitlines() if line.startswith("| reverse |"))
+    assert target_row.count(" †") == 2 and "†" not in reverse_row
+    assert "† No seed of either strategy exceeded the threshold" in md
+    assert "†" not in "\n".join(paired_markdown([by["reverse"]]))
 
 
 def test_summarize_run_needs_a_target_evaluation(tmp_path):
