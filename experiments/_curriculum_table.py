@@ -195,6 +195,11 @@ def main(name, pool, strategies, defaults, doc):
         return
     if args.report:
         summaries, to_train = [_finished(args.out, s) for s in chosen], []
+        # Provenance before this report writes its files: in a committed result folder they
+        # would otherwise mark the tree dirty by the report's own output.
+        report_meta = run_metadata(
+            strategies=chosen, note="table, paired differences and figures rebuilt, no training"
+        )
     else:
         summaries, to_train = [], chosen
     for strategy in to_train:
@@ -235,9 +240,7 @@ def main(name, pool, strategies, defaults, doc):
     if args.report:  # keep the training programs' provenance (and an export record); add ours
         meta_path = args.out / "metadata.json"
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        meta["report"] = run_metadata(
-            strategies=chosen, note="table, paired differences and figures rebuilt, no training"
-        )
+        meta["report"] = report_meta
         meta_path.write_text(json.dumps(meta, indent=2) + "\n")
         print(table)
         return
