@@ -194,12 +194,13 @@ def main(name, pool, strategies, defaults, doc):
         print("\n".join(strategy_status(args.out, s, settings["budget_steps"]) for s in chosen))
         return
     if args.report:
-        summaries, to_train = [_finished(args.out, s) for s in chosen], []
-        # Provenance before this report writes its files: in a committed result folder they
-        # would otherwise mark the tree dirty by the report's own output.
+        # Provenance before this report writes anything (an outdated summary.json is brought
+        # up to date in place): in a committed result folder its own output would mark the tree
+        # dirty.
         report_meta = run_metadata(
             strategies=chosen, note="table, paired differences and figures rebuilt, no training"
         )
+        summaries, to_train = [_finished(args.out, s) for s in chosen], []
     else:
         summaries, to_train = [], chosen
     for strategy in to_train:

@@ -160,9 +160,10 @@ def paired_comparisons(
         "seeds" (the common seeds), "n_pairs", "time_to_threshold", "final_success",
         "gap_closed", "target_auc", "time_after_arrival", "all_censored"}``, each measure
         ``{"difference", "ci95", "n_pairs", "n_boot", "restricted_to", "method"}`` or None when
-        any pair lacks it (see above). ``all_censored``: no run of either strategy exceeded the
-        threshold, so the time to threshold differs by 0 by construction and the time after
-        arrival only by the env steps trained before the target.
+        any pair lacks it (see above). ``all_censored``: the summaries have a budget and no run
+        of either strategy exceeded the threshold, so the time to threshold differs by 0 by
+        construction and the time after arrival only by the env steps trained before the
+        target.
         Empty when ``reference`` is not among the summaries.
 
     Raises:
@@ -189,8 +190,10 @@ def paired_comparisons(
                        "n_pairs": len(seeds)}  # fmt: skip
         for key in PAIRED_MEASURES:
             entry[key] = _paired(key, a, b, budget, n_boot, seed)
-        entry["all_censored"] = bool(seeds) and not any(
-            r.get("threshold_observed", True) for r in (*a, *b)
+        entry["all_censored"] = (
+            bool(seeds)
+            and budget is not None
+            and not any(r.get("threshold_observed", True) for r in (*a, *b))
         )
         out.append(entry)
     return out
@@ -312,7 +315,7 @@ def paired_markdown(comparisons: Sequence[Mapping]) -> list[str]:
         row = [
             c["strategy"],
             str(c["n_pairs"]),
-            cell(c["time_to_threshold"], 0) + mark,
+            cell(c["time_to_threshold"], 0) + (mark if c["time_to_threshold"] else ""),
             cell(c["final_success"], 2),
             cell(c.get("gap_closed"), 3),
             cell(c["target_auc"], 3),

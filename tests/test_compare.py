@@ -235,12 +235,14 @@ def test_pairs_that_are_all_censored_are_marked_as_measuring_nothing():
     tgt = _outcome_rows([1000] * n, [False] * n, [0.0] * n, [0.0] * n, [0.45] * n)
     one = _outcome_rows([1000] * (n - 1) + [900], [False] * (n - 1) + [True], [0.0] * n,
                         [0.0] * n, [0.45] * n)  # fmt: skip
-    for rows, arrival in ((comp, 300), (tgt, 0), (one, 0)):
+    rnd = _outcome_rows([1000] * n, [False] * n, [0.0] * n, [0.0] * n, [0.3] * n)
+    for rows, arrival in ((comp, 300), (tgt, 0), (one, 0), (rnd, None)):
         for r in rows:
             r["target_arrival_steps"] = arrival
     seeds = list(range(n))
     out = paired_comparisons([_strategy("complexity", seeds, comp), _strategy("target", seeds, tgt),
-                              _strategy("reverse", seeds, one)], n_boot=200)  # fmt: skip
+                              _strategy("reverse", seeds, one), _strategy("random", seeds, rnd)],
+                             n_boot=200)  # fmt: skip
     by = {c["strategy"]: c for c in out}
     assert by["target"]["all_censored"] and not by["reverse"]["all_censored"]
     assert by["target"]["time_to_threshold"]["difference"] == 0
@@ -248,7 +250,9 @@ def test_pairs_that_are_all_censored_are_marked_as_measuring_nothing():
     md = "\n".join(paired_markdown(out))
     target_row = next(line for line in md.splitlines() if line.startswith("| target |"))
     reverse_row = next(line for line in md.splitlines() if line.startswith("| reverse |"))
+    random_row = next(line for line in md.splitlines() if line.startswith("| random |"))
     assert target_row.count(" †") == 2 and "†" not in reverse_row
+    assert random_row.count(" †") == 1 and random_row.endswith("| — |")  # no arrival: no mark
     assert "† No seed of either strategy exceeded the threshold" in md
     assert "†" not in "\n".join(paired_markdown([by["reverse"]]))
 

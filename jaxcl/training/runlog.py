@@ -79,7 +79,10 @@ def logged_rate(rate: Any, n: int) -> float:
     """
     if n < 1:
         raise ValueError(f"n: a success rate needs n >= 1 episodes, got {n}")
-    return round(float(rate) * n) / n
+    rate = float(rate)
+    if not 0.0 <= rate <= 1.0:  # NaN too
+        raise ValueError(f"rate: a success rate is in [0, 1], got {rate}")
+    return round(rate * n) / n
 
 
 def stored_path(path: str | Path) -> Path:
@@ -96,14 +99,17 @@ def log_exists(path: str | Path) -> bool:
 
 
 def read_jsonl(path: str | Path, types: Collection[str] | None = None) -> list[dict[str, Any]]:
-    """All records of a ``metrics.jsonl`` (a torn last line from a kill is skipped), or only
-    those whose ``"type"`` is in ``types``: then a line that cannot be one (its text lacks every
-    quoted type name) is not decoded: 5–7× faster on a 40 000-record log when only ``eval``
-    records are wanted.
+    """All records of a ``metrics.jsonl`` (a line that does not decode, such as the torn last
+    line of a kill, is skipped), or only those whose ``"type"`` is in ``types``: then a line
+    that cannot be one (its text lacks every quoted type name) is not decoded: 5–7× faster on a
+    40 000-record log when only ``eval`` records are wanted.
 
     Reads ``path.gz`` (gzip) transparently when ``path`` is absent.
     """
-    keys = None if types is None else tuple(json.dumps(t) for t in types)
+    if isinstance(types, str):
+        raise TypeError(f"types: a collection of record types, e.g. ({types!r},), not a str")
+    wanted = None if types is None else frozenset(types)
+    keys = None if wanted is None else tuple(json.dumps(t) for t in wanted)
     stored = stored_path(path)
     if stored != Path(path):  # only the gzipped copy exists
         with gzip.open(stored, "rt", encoding="utf-8") as f:
@@ -118,7 +124,9 @@ def read_jsonl(path: str | Path, types: Collection[str] | None = None) -> list[d
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if keys is None or (isinstance(rec, dict) and rec.get("type") in types):
+        if wanted is None or (
+            isinstance(rec, dict) and isinstance(rec.get("type"), str) and rec["type"] in wanted
+        ):
             records.append(rec)
     return records
 

@@ -113,6 +113,7 @@ def runs(tmp_path_factory):
     """The same tiny curriculum on both backends, and on JAX with seeds 0 and 1 in one program."""
     root = tmp_path_factory.mktemp("jt")
     host = train(jax_config(root / "host", backend="pettingzoo"))
+    LOGGED_RATES.clear()
     real = jt.logged_rate  # a spy: which rates the JAX records send through it, with which n
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(jt, "logged_rate", lambda r, n: LOGGED_RATES.append(n) or real(r, n))
@@ -180,9 +181,6 @@ def test_every_logged_success_rate_is_the_exact_fraction_of_its_episodes(runs):
     want = [r["episodes"] for r in recs if r["type"] == "eval"]
     want += [min(r["task_episodes"], SCHED.window) for r in recs if r["type"] == "advance"]
     assert sorted(LOGGED_RATES) == sorted(want) and len(want) == 3 * (8 + 1)
-    for r in recs:
-        if r["type"] == "eval":
-            assert r["success_rate"] * r["episodes"] == round(r["success_rate"] * r["episodes"])
 
 
 def test_seeds_in_one_program_equal_separate_runs(runs):

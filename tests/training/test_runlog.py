@@ -156,6 +156,9 @@ def test_logged_rate_gives_back_the_exact_fraction_of_a_float32_rate():
     assert not logged_rate(np.float32(12) / np.float32(20), 20) > 0.6
     with pytest.raises(ValueError, match="n: "):
         logged_rate(0.0, 0)
+    for bad in (1.7, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="rate: "):
+            logged_rate(bad, 3)
 
 
 def test_reading_only_some_types_keeps_exactly_those_records(tmp_path):
@@ -171,5 +174,10 @@ def test_reading_only_some_types_keeps_exactly_those_records(tmp_path):
     assert read_jsonl(path, types=("eval",)) == [records[1], records[3]]
     assert read_jsonl(path, types={"advance", "update"}) == [records[2], records[4]]
     assert read_jsonl(path, types=()) == []
+    with pytest.raises(TypeError, match="types: "):
+        read_jsonl(path, types="eval")  # would match nothing, silently
+    with path.open("a") as f:  # a record whose type is not a str, and one that is not a dict
+        f.write('{"type": ["eval"], "x": 1}\n["eval"]\n')
+    assert read_jsonl(path, types={"eval"}) == [records[1], records[3]]
     _gzip(path)  # the committed form: only metrics.jsonl.gz
     assert read_jsonl(path, types=("eval",)) == [records[1], records[3]]
