@@ -56,26 +56,12 @@ Preset = Annotated[Literal["paper", "strong"], tyro.conf.arg(help=_preset_help()
 Step = Annotated[int | None, optional("INT", "the newest")]
 SuiteName = Annotated[str | None, optional("NAME|PATH", "every built-in suite")]
 Budget = Annotated[int | None, optional("INT")]
-PresetInt = Annotated[int | None, optional("INT", "the preset's")]
-PresetFloat = Annotated[float | None, optional("FLOAT", "the preset's")]
 
 
 def share_override(cmd) -> dict:
     """``--share-params`` as a MADDPG override: only when given (an absent flag leaves the run's
     config as before the flag existed)."""
     return {"share_params": True} if cmd.share_params else {}
-
-
-#: ``jaxcl train`` flags that override a MADDPGConfig field (None = the preset's value).
-_MADDPG_FLAGS = (
-    "hidden",
-    "batch_size",
-    "buffer_size",
-    "learning_starts",
-    "update_every",
-    "actor_lr",
-    "critic_lr",
-)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -336,20 +322,6 @@ class Train:
     l_max: Annotated[int | None, optional("INT", "the task's landmark count")] = None
     """Landmark slots, spread."""
     preset: Preset = "strong"
-    hidden: Annotated[tuple[int, ...] | None, optional("INT [INT ...]", "the preset's")] = None
-    """MADDPG hidden widths (paper: 128 128)."""
-    batch_size: PresetInt = None
-    """MADDPG batch size (paper: 64)."""
-    buffer_size: PresetInt = None
-    """Replay capacity (paper: 10000)."""
-    learning_starts: PresetInt = None
-    """Transitions stored before the first update (paper: 1000)."""
-    update_every: PresetInt = None
-    """Env steps between update rounds (paper: 1)."""
-    actor_lr: PresetFloat = None
-    """Actor Adam learning rate (paper: 1e-3)."""
-    critic_lr: PresetFloat = None
-    """Critic Adam learning rate (paper: 1e-3)."""
     share_params: bool = False
     """One actor and one critic for every agent slot, told apart by a slot one-hot."""
     backend: Literal["jax", "pettingzoo"] = "jax"
@@ -358,13 +330,14 @@ class Train:
     """Host loop: envs stepped together, in rounds of that many episodes (1 = one at a time)."""
     final_episodes: int = CurriculumProtocol.final_episodes
     """Spread: final-policy episodes against the four ceilings (0 = skip; MultiWalker: none)."""
+    learner: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
 
     def config(self):
         from jaxcl.training import TrainConfig
 
         return TrainConfig.one_task(
             self.task,
-            maddpg={k: getattr(self, k) for k in _MADDPG_FLAGS} | share_override(self),
+            maddpg=self.learner.overrides() | share_override(self),
             preset=self.preset,
             suite=self.suite,
             episodes=self.episodes,

@@ -132,24 +132,38 @@ def check_seeds(cmd: Any) -> None:
             raise ValueError(f"{flag}: expected an integer in [0, 2**32 - 1], got {seed}")
 
 
+PresetInt = Annotated[int | None, optional("INT", "the preset's")]
+PresetFloat = Annotated[float | None, optional("FLOAT", "the preset's")]
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnerFlags:
-    """MADDPG settings over the preset, the same for every run (None: the preset's value)."""
+    """MADDPG settings over the preset, the same for every run (None: the preset's value).
+    Only the flags given become overrides, so a run started before a flag existed resumes
+    unchanged."""
 
     hidden: Annotated[tuple[int, ...] | None, optional("INT [INT ...]", "the preset's")] = None
     """MADDPG hidden widths (paper: 128 128)."""
-    batch_size: Annotated[int | None, optional("INT", "the preset's")] = None
+    batch_size: PresetInt = None
     """MADDPG batch size (paper: 64)."""
-    buffer_size: Annotated[int | None, optional("INT", "the preset's")] = None
+    buffer_size: PresetInt = None
     """Replay capacity (paper: 10000)."""
-    learning_starts: Annotated[int | None, optional("INT", "the preset's")] = None
+    learning_starts: PresetInt = None
     """Transitions stored before the first update (paper: 1000)."""
-    update_every: Annotated[int | None, optional("INT", "the preset's")] = None
+    update_every: PresetInt = None
     """Env steps between update rounds (paper: 1)."""
-    actor_lr: Annotated[float | None, optional("FLOAT", "the preset's")] = None
+    actor_lr: PresetFloat = None
     """Actor Adam learning rate (paper: 1e-3)."""
-    critic_lr: Annotated[float | None, optional("FLOAT", "the preset's")] = None
+    critic_lr: PresetFloat = None
     """Critic Adam learning rate (paper: 1e-3)."""
+    gamma: PresetFloat = None
+    """Discount factor (paper: 0.95)."""
+    noise_std_start: PresetFloat = None
+    """Exploration std at step 0, as a fraction of the action half-range (library: 0.5)."""
+    noise_std_end: PresetFloat = None
+    """Exploration std after --noise-decay-steps, held from then on (library: 0.05)."""
+    noise_decay_steps: PresetInt = None
+    """Env steps over which the std anneals linearly from start to end (library: 50000)."""
 
     def overrides(self) -> dict[str, Any]:
         """The flags given, as MADDPGConfig overrides."""

@@ -223,6 +223,26 @@ def test_the_commands_default_to_the_curriculum_protocol():
     assert cmd.protocol() == CurriculumProtocol(timeout=7, threshold=0.5, budget_steps=99)
 
 
+def test_train_and_curriculum_take_the_same_learner_flags():
+    # One declaration (cli_args.LearnerFlags) serves both commands; a flag given reaches the
+    # resolved MADDPGConfig, and a flag left out adds no override (so a run saved before the
+    # flag existed resumes with the same config).
+    from jaxcl.cli_args import LearnerFlags
+
+    flags = ["--gamma", "0.99", "--noise-std-start", "0.3", "--noise-std-end", "0.3",
+             "--actor-lr", "1e-4", "--hidden", "32", "16"]  # fmt: skip
+    want = {"gamma": 0.99, "noise_std_start": 0.3, "noise_std_end": 0.3, "actor_lr": 1e-4,
+            "hidden": (32, 16)}  # fmt: skip
+    train = _parse(["train", "--task", "spread-n2-m2-lr0.5", "--episodes", "9", *flags])
+    curriculum = _parse(["curriculum", *flags])
+    assert train.learner == curriculum.learner == LearnerFlags(**want)
+    resolved = train.config().resolve().maddpg
+    assert {k: getattr(resolved, k) for k in want} == want
+    assert dict(curriculum.comparison().maddpg) == want
+    plain = _parse(["train", "--task", "spread-n2-m2-lr0.5", "--episodes", "9"]).config()
+    assert plain.maddpg == ()
+
+
 def test_n_goals_is_an_integer():
     assert _parse(["score", "t.npz", "--n-goals", "2"]).n_goals == 2
     with pytest.raises(SystemExit):
