@@ -9,13 +9,17 @@ table1_validation_scatter.png (K = 100, seed 0); learner_gap_<task>.png; learned
 --table-folders also redraws the figures committed inside every Table II/III result folder
 (learning_curves.png, progression_heatmap.png, time_to_threshold.png, as the table scripts'
 --report draws them) and learned_difficulty.py's scatter from the same files, without touching a
-table, JSON or metadata file.
+table, JSON or metadata file; and it writes rliable.png into each of those folders whose
+strategies' summaries have every seed's final gap closed (jaxcl.figures_rliable: IQM, probability
+of improvement over complexity, performance profiles; needs the analysis extra, skipped with one
+printed line without it; 10,000 bootstrap resamples, a few minutes per folder).
 --results reads and writes under another directory.
 
     python experiments/figures.py [--results experiments/results] [--table-folders]
 """
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
@@ -102,6 +106,31 @@ def _table_figures(
     return [draw[n](p) for n, p in paths.items() if p.exists() or not redraw_only]
 
 
+@functools.cache
+def _rliable_drawer():
+    """jaxcl.figures_rliable.rliable_figure, or None without the analysis extra (said once)."""
+    try:
+        from jaxcl.figures_rliable import rliable_figure
+    except ImportError as err:
+        print(f"rliable.png skipped: {err}")
+        return None
+    return rliable_figure
+
+
+def _rliable_figure(root: Path) -> Path | None:
+    """``root/rliable.png`` of the folder's per-seed final gap closed, when every strategy has
+    it for at least 2 seeds (tables from before the final evaluation's ceilings have none)."""
+    summaries = [
+        json.loads((d / "summary.json").read_text()) for d in _strategy_dirs(root).values()
+    ]
+    scored = bool(summaries) and all(
+        len(s["per_seed"]) >= 2 and all(row.get("gap_closed") is not None for row in s["per_seed"])
+        for s in summaries
+    )
+    draw = _rliable_drawer() if scored else None
+    return draw(summaries, root / "rliable.png") if draw else None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", type=Path, default=Path(__file__).parent / "results")
@@ -127,6 +156,8 @@ def main():
             made += _table_figures(args.results, root, out, prefix=f"{table}_")
         if args.table_folders:
             made += _table_figures(args.results, root, root, redraw_only=True)
+            if (rl := _rliable_figure(root)) is not None:
+                made.append(rl)
     abl = args.results / "learner_ablation"
     for task, files in LEARNER_CURVES.items():
         found = {k: abl / f for k, f in files.items() if (abl / f).exists()}
