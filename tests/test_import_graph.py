@@ -20,6 +20,7 @@ FORBIDDEN = {
     "curriculum": {"envs", "maddpg", "training"},
     # The learner sees slotted arrays and their sizes as numbers, never an env module.
     "maddpg": {"training", "envs"},
+    "ppo": {"training", "envs", "maddpg"},
     # Analysis reads finished runs: it neither trains, rolls out nor calls back into the commands.
     "analysis": {"envs", "maddpg", "evaluation", "compare", "cli", "reproduce"},
 }

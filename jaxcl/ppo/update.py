@@ -20,11 +20,13 @@ Diagnostics as SB3: ``approx_kl = m((ρ − 1) − log ρ)`` (Schulman's unbiase
 ``clip_fraction = m(|ρ − 1| > ε)``, and the explained variance ``1 − Var(G − V_old) / Var(G)`` of
 the rollout's values over its valid samples (NaN when ``Var(G) = 0``, as SB3).
 
-One update is ``n_epochs`` passes, each over a fresh shuffle of the ``R`` samples cut into
-``ceil(R / M)`` minibatches of ``M`` (the last one padded with invalid samples: the arithmetic of
-SB3's smaller last minibatch, up to rounding); one Adam step per minibatch after a global-norm
-clip of the gradient over all parameters (SB3: one optimiser, ``clip_grad_norm_`` over all of
-them). A minibatch with no valid sample, or a non-finite loss or gradient, makes no step
+One update is ``n_epochs`` passes, each over a fresh shuffle of the ``R`` samples that puts the
+valid ones first (:func:`epoch_order`), cut into ``ceil(R / M)`` minibatches of ``M`` (the last
+valid one padded with invalid samples: the arithmetic of SB3's smaller last minibatch, up to
+rounding; minibatches with no valid sample are skipped at no cost, so a rollout padded to a
+fixed capacity is SB3's loop over its valid samples); one Adam step per minibatch after a
+global-norm clip of the gradient over all parameters (SB3: one optimiser, ``clip_grad_norm_``
+over all of them). A minibatch with no valid sample, or a non-finite loss or gradient, makes no step
 (parameters and Adam moments unchanged: zero gradients would still move Adam).
 """
 
@@ -254,6 +256,23 @@ def init_state(config: PPOConfig, key: jax.Array, networks: Networks | None = No
     )
 
 
+def epoch_order(key: jax.Array, valid: jax.Array) -> jax.Array:
+    """One epoch's sample order: the valid samples in uniformly random order, then the invalid
+    ones. Cut into minibatches of ``M``, a rollout padded with invalid samples (the host loop's
+    fixed-capacity rollouts) is SB3's minibatch loop over its valid samples — full minibatches,
+    then a smaller last one — followed by empty minibatches, which the update skips.
+
+    Args:
+        key: a typed key.
+        valid: ``[R]`` bool, True = a real sample.
+
+    Returns:
+        ``[R]`` int32 indices.
+    """
+    u = jax.random.uniform(key, valid.shape)
+    return jnp.argsort(jnp.where(valid, u, 2.0)).astype(jnp.int32)
+
+
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
@@ -300,16 +319,27 @@ def make_update(
         pad = n_mb * mb_size - r
 
         def epoch(carry, epoch_key):
-            # Shuffle, then pad the tail with invalid samples (index 0, masked off).
-            perm = jax.random.permutation(epoch_key, r)
+            # Valid samples in random order first, then the invalid ones; the tail padded with
+            # invalid samples (index 0, masked off).
+            perm = epoch_order(epoch_key, batch.valid)
             idx = jnp.concatenate([perm, jnp.zeros((pad,), perm.dtype)]).reshape(n_mb, mb_size)
             real = (jnp.arange(n_mb * mb_size) < r).reshape(n_mb, mb_size)  # [n_mb, M]
 
             def minibatch(carry, xs):
-                params, opt_state = carry
                 mb_idx, mb_real = xs  # [M], [M]
+                mb_valid = batch.valid[mb_idx] & mb_real
+                # Minibatches past the valid samples (a padded rollout) cost nothing.
+                return jax.lax.cond(jnp.any(mb_valid), step, skip, carry, mb_idx, mb_valid)
+
+            def skip(carry, mb_idx, mb_valid):
+                zero = jnp.float32(0.0)
+                aux = LossAux(*(zero for _ in LossAux._fields))
+                return carry, (zero, aux, zero, jnp.bool_(False), jnp.bool_(False))
+
+            def step(carry, mb_idx, mb_valid):
+                params, opt_state = carry
                 mb = jax.tree.map(lambda x: x[mb_idx], batch)
-                mb = mb._replace(valid=mb.valid & mb_real)
+                mb = mb._replace(valid=mb_valid)
                 (loss, aux), grads = grad_fn(params, mb)
                 updates, new_opt = tx.update(grads, opt_state, params)
                 new_params = optax.apply_updates(params, updates)
@@ -322,7 +352,7 @@ def make_update(
 
                 carry = (pick(new_params, params), pick(new_opt, opt_state))
                 stats = (loss, aux, optax.tree.norm(grads), has_data, has_data & ~finite)
-                return carry, stats
+                return carry, jax.tree.map(jnp.asarray, stats)
 
             return jax.lax.scan(minibatch, carry, (idx, real))
 

@@ -9,7 +9,7 @@ import optax
 import pytest
 
 from jaxcl.ppo.networks import make_networks
-from jaxcl.ppo.update import init_state, make_loss, make_optimizer, make_update
+from jaxcl.ppo.update import epoch_order, init_state, make_loss, make_optimizer, make_update
 
 from .helpers import SMALL, random_batch
 
@@ -41,9 +41,10 @@ def test_update_moves_params_and_reports_metrics():
     ev = 1 - np.var(b.returns[v] - b.values[v]) / np.var(b.returns[v])
     np.testing.assert_allclose(m.explained_variance, ev, rtol=1e-5)
     np.testing.assert_allclose(m.std, np.exp(new.params["params"]["log_std"]).mean(), rtol=1e-6)
-    # 2 epochs × 3 minibatches = 6 Adam steps (the optimiser counts them)
+    # 18 valid samples, valid first: minibatches of 10 and 8, the third empty and skipped, so
+    # 2 epochs × 2 = 4 Adam steps (the optimiser counts them)
     counts = [x for x in jax.tree.leaves(new.opt_state) if x.dtype == jnp.int32]
-    assert counts and all(int(c) == 6 for c in counts)
+    assert counts and all(int(c) == 4 for c in counts)
     # pure: the same inputs, the same output; another key, another shuffle
     again, _ = UPDATE(STATE, b, jax.random.key(1))
     assert tree_equal(again.params, new.params)
@@ -74,7 +75,8 @@ def test_update_skips_non_finite_minibatches():
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(new.params))
     assert not tree_equal(new.params, STATE.params)  # the other minibatches stepped
     counts = [x for x in jax.tree.leaves(new.opt_state) if x.dtype == jnp.int32]
-    assert all(int(c) == 6 - CFG.n_epochs for c in counts)
+    # 18 valid samples: 2 non-empty minibatches per epoch, one of them skipped each epoch
+    assert all(int(c) == 2 * CFG.n_epochs - CFG.n_epochs for c in counts)
 
 
 def test_update_traces_once_and_checks_shapes():
@@ -93,6 +95,27 @@ def test_update_is_sb3s_minibatch_loop():
     # The update against an explicit loop: per epoch the same shuffle, minibatches of 10, 10 and
     # a *smaller* last one of 4 (SB3's RolloutBuffer.get), one clipped Adam step each.
     b = batch(9, n_invalid=0)
+    _check_sb3_loop(b)
+
+
+@pytest.mark.slow
+def test_a_padded_rollout_is_sb3s_loop_over_its_valid_samples():
+    # The host loop pads its rollouts to a fixed capacity with invalid samples: the update must
+    # then be SB3's loop over the valid samples alone (full minibatches, a smaller last one).
+    b = batch(9, n_invalid=0)
+    rng = np.random.default_rng(3)
+    valid = np.ones(R, bool)
+    valid[rng.choice(R, 7, replace=False)] = False  # 17 valid samples: minibatches 10 and 7
+    garbage = jax.tree.map(lambda x: np.where(_expand(~valid, x), 1e6, x), b)
+    _check_sb3_loop(garbage._replace(valid=valid))
+
+
+def _expand(mask, x):
+    x = np.asarray(x)
+    return mask.reshape(mask.shape + (1,) * (x.ndim - 1))
+
+
+def _check_sb3_loop(b):
     key = jax.random.key(6)
     new, _ = UPDATE(STATE, b, key)
     tx = make_optimizer(CFG)
@@ -100,9 +123,11 @@ def test_update_is_sb3s_minibatch_loop():
     step_fn = jax.jit(lambda p, o, mb: tx.update(grad(p, mb), o, p))
     params, opt = STATE.params, STATE.opt_state
     for epoch_key in jax.random.split(key, CFG.n_epochs):
-        perm = np.asarray(jax.random.permutation(epoch_key, R))
-        for start in range(0, R, CFG.minibatch_size):
-            idx = perm[start : start + CFG.minibatch_size]
+        perm = np.asarray(epoch_order(epoch_key, jnp.asarray(b.valid)))
+        n_valid = int(np.sum(b.valid))
+        assert np.asarray(b.valid)[perm[:n_valid]].all()
+        for start in range(0, n_valid, CFG.minibatch_size):
+            idx = perm[start : min(start + CFG.minibatch_size, n_valid)]
             updates, opt = step_fn(params, opt, jax.tree.map(lambda x: jnp.asarray(x)[idx], b))
             params = optax.apply_updates(params, updates)
     jax.tree.map(
