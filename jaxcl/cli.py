@@ -51,6 +51,7 @@ def _preset_help() -> str:
 
 #: ``--preset`` (its help lists each preset's MADDPGConfig fields, from the data).
 Preset = Annotated[Literal["paper", "strong"], tyro.conf.arg(help=_preset_help())]
+Learner = Literal["maddpg", "ppo"]
 
 #: Optional flags as ``--help`` shows them: what the value looks like, what its absence means.
 Step = Annotated[int | None, optional("INT", "the newest")]
@@ -277,7 +278,8 @@ class Reproduce:
 
 @dataclasses.dataclass(frozen=True)
 class Train:
-    """Train MADDPG on one task (the one-task pool of the curriculum loop, strategy "target"):
+    """Train MADDPG (or PPO on MultiWalker, --learner ppo) on one task (the one-task pool of
+    the curriculum loop, strategy "target"):
     DIR/config.json, DIR/metrics.jsonl, DIR/checkpoints/. SIGTERM/SIGINT save a checkpoint and
     exit 143/130; --resume continues from the newest readable checkpoint. Backend jax: a spread
     task trains in one jitted program on the JAX Simple Spread; pettingzoo: the host loop on the
@@ -322,6 +324,8 @@ class Train:
     l_max: Annotated[int | None, optional("INT", "the task's landmark count")] = None
     """Landmark slots, spread."""
     preset: Preset = "strong"
+    learner: Learner = "maddpg"
+    """maddpg, or ppo: one shared network, the MultiWalker tutorial's settings (jaxcl.ppo)."""
     share_params: bool = False
     """One actor and one critic for every agent slot, told apart by a slot one-hot."""
     backend: Literal["jax", "pettingzoo"] = "jax"
@@ -330,14 +334,14 @@ class Train:
     """Host loop: envs stepped together, in rounds of that many episodes (1 = one at a time)."""
     final_episodes: int = CurriculumProtocol.final_episodes
     """Spread: final-policy episodes against the four ceilings (0 = skip; MultiWalker: none)."""
-    learner: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
+    maddpg: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
 
     def config(self):
         from jaxcl.training import TrainConfig
 
         return TrainConfig.one_task(
             self.task,
-            maddpg=self.learner.overrides() | share_override(self),
+            maddpg=self.maddpg.overrides() | share_override(self),
             preset=self.preset,
             suite=self.suite,
             episodes=self.episodes,
@@ -354,6 +358,7 @@ class Train:
             l_max=self.l_max,
             backend=self.backend,
             num_envs=self.num_envs,
+            learner=self.learner,
         )
 
     def run(self) -> int:
@@ -444,9 +449,11 @@ class Curriculum:
     backend: Literal["jax", "pettingzoo"] = "jax"
     """jax: all seeds in one jitted program; pettingzoo: one host-loop run per seed."""
     preset: Preset = "strong"
+    learner: Learner = "maddpg"
+    """maddpg, or ppo (strategy target only; see train --help)."""
     share_params: bool = False
     """One actor and one critic for every agent slot (see train --help)."""
-    learner: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
+    maddpg: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
     sweep: Annotated[SweepOptions, tyro.conf.OmitArgPrefixes] = SweepOptions()
 
     def protocol(self) -> CurriculumProtocol:
@@ -462,11 +469,12 @@ class Curriculum:
         from jaxcl.compare import ComparisonConfig, check_jobs
 
         check_jobs(self.pool, self.backend, self.jobs)
-        over = self.learner.overrides() | share_override(self)
+        over = self.maddpg.overrides() | share_override(self)
         return ComparisonConfig(pool=self.pool, strategy=self.strategy, out=self.out,
                                 protocol=self.protocol(), seeds=parse_seeds(self.seeds),
                                 jobs=self.jobs, resume=self.resume, backend=self.backend,
-                                preset=self.preset, maddpg=over)  # fmt: skip
+                                preset=self.preset, maddpg=over,
+                                learner=self.learner)  # fmt: skip
 
     def run(self) -> int:
         from jaxcl.analysis.report import comparison_text

@@ -81,6 +81,8 @@ class ComparisonConfig:
     identical for every strategy; ``maddpg`` overrides apply on top."""
     maddpg: tuple[tuple[str, Any], ...] = ()
     """MADDPGConfig overrides, identical for every strategy."""
+    learner: str = TrainConfig.learner
+    """``maddpg`` or ``ppo`` (:attr:`TrainConfig.learner`; PPO: strategy ``target`` only)."""
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False
@@ -199,6 +201,7 @@ def _prepare(cfg: ComparisonConfig, scored: dict | None = None) -> _Prepared:
             out=cfg.out / f"seed{seed}",
             maddpg=cfg.maddpg,
             preset=cfg.preset,
+            learner=cfg.learner,
             progress=None if cfg.jobs == 1 else False,
             backend=cfg.backend,
         )
@@ -284,6 +287,7 @@ def _finish(cfg: ComparisonConfig, prep: _Prepared, results: Sequence[dict]) -> 
         "scheduler": dataclasses.asdict(protocol.scheduler()),
         "preset": cfg.preset,
         "maddpg_overrides": dict(cfg.maddpg),
+        "learner": cfg.learner,
         "complexity": dict(zip(names, prep.complexity, strict=True)),
         "timeout_steps_to_target": timeout_steps_to_target(
             prep.order, {t.name: t.max_cycles for t in suite.tasks}, protocol.timeout, cfg.strategy
@@ -370,6 +374,8 @@ def curriculum_command(cfg: ComparisonConfig, unit: str | None = None) -> list[s
     for f in dataclasses.fields(CurriculumProtocol):
         argv += ["--" + f.name.replace("_", "-"), str(getattr(cfg.protocol, f.name))]
     argv += learner_args(dict(cfg.maddpg))
+    if cfg.learner != TrainConfig.learner:
+        argv += ["--learner", cfg.learner]
     if cfg.resume or unit is not None:
         argv.append("--resume")
     return argv + ([] if unit is None else ["--unit", unit])

@@ -157,7 +157,7 @@ class RunPolicy(NamedTuple):
     config: TrainConfig
     maddpg: MADDPGConfig
     l_max: int
-    actor_params: Any  # leaves [N, ...]
+    actor_params: Any  # leaves [N, ...] (learner "ppo": the shared actor-critic's params)
     step: int  # the checkpoint's step (episodes done)
     verified: bool  # the step matched its sha256 manifest (False: it had none)
 
@@ -245,6 +245,8 @@ def load_actors(run_dir: str | Path, step: int | None = None) -> RunPolicy:
             raise ValueError(f"{ckpt}: holds seeds {seeds}, not {run_dir}'s seed {config.seed}")
         index = seeds.index(config.seed)
         actors = jax.tree.map(lambda x: x[index], learner["seeds"]["learner"]["actor_params"])
+    elif config.learner == "ppo":  # the shared actor-critic (jaxcl.training.ppo_host)
+        actors = learner["state"]["params"]
     else:
         actors = learner["state"]["actor_params"]
     actors = jax.tree.map(jnp.asarray, actors)
@@ -272,8 +274,18 @@ def actor_host_policy(
         ``policy(raw [N, O_raw] float32, rng) -> actions [N, A]`` for the task's ``N`` agents (as
         :func:`jaxcl.training.run_episode` takes it).
     """
-    act = make_act_deterministic(run.maddpg)
     n_max, l_max = run.maddpg.n_max, run.l_max
+    if run.config.learner == "ppo":  # the clipped mean of the shared Gaussian policy
+        from jaxcl.ppo import make_networks
+
+        greedy = jax.jit(make_networks(run.config.resolve().ppo).act_deterministic)
+
+        def ppo_policy(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+            obs, _ = slot_obs(task, env, raw, n_max, l_max)  # [n_max, O]
+            return np.asarray(greedy(run.actor_params, obs))[: task.n_agents]
+
+        return ppo_policy
+    act = make_act_deterministic(run.maddpg)
 
     def policy(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         del rng  # deterministic

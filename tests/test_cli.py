@@ -235,7 +235,8 @@ def test_train_and_curriculum_take_the_same_learner_flags():
             "hidden": (32, 16)}  # fmt: skip
     train = _parse(["train", "--task", "spread-n2-m2-lr0.5", "--episodes", "9", *flags])
     curriculum = _parse(["curriculum", *flags])
-    assert train.learner == curriculum.learner == LearnerFlags(**want)
+    assert train.maddpg == curriculum.maddpg == LearnerFlags(**want)
+    assert train.learner == curriculum.learner == "maddpg"
     resolved = train.config().resolve().maddpg
     assert {k: getattr(resolved, k) for k in want} == want
     assert dict(curriculum.comparison().maddpg) == want

@@ -25,6 +25,12 @@ from jaxcl.tasks import Task, get_task, load_suite
 #: Training backends (:attr:`TrainConfig.backend`).
 BACKENDS = ("jax", "pettingzoo")
 
+#: Learners (:attr:`TrainConfig.learner`).
+LEARNERS = ("maddpg", "ppo")
+
+#: PPOConfig fields a run derives from its tasks (never overridden).
+_DERIVED_PPO = ("obs_dim", "act_dim", "n_agents", "act_low", "act_high")
+
 #: MADDPGConfig fields a run derives from its tasks (never overridden).
 _DERIVED_MADDPG = ("n_max", "obs_dim", "act_dim", "act_low", "act_high")
 
@@ -134,6 +140,14 @@ class TrainConfig:
     in one dispatch; checkpoints, evaluations and the budget check fall between rounds (every
     env at an episode boundary), so a resume stays exact. Needs strategy ``target`` and the
     host loop."""
+    learner: str = "maddpg"
+    """``maddpg`` (the preset and ``maddpg`` overrides) or ``ppo``: PPO with one network shared
+    by every agent (:mod:`jaxcl.ppo`, its settings from :class:`~jaxcl.ppo.PPOConfig` and the
+    ``ppo`` overrides), trained by the host loop of :mod:`jaxcl.training.ppo_host` whatever
+    ``backend`` says; strategy ``target`` only."""
+    ppo: tuple[tuple[str, Any], ...] = ()
+    """PPOConfig overrides as ``(field, value)`` pairs (a dict is accepted and sorted); only
+    with ``learner="ppo"``."""
 
     def __post_init__(self) -> None:
         tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
@@ -144,6 +158,8 @@ class TrainConfig:
             over = over.items()
         over = tuple(sorted((str(k), _freeze(v)) for k, v in over))
         object.__setattr__(self, "maddpg", over)
+        ppo = self.ppo.items() if isinstance(self.ppo, Mapping) else self.ppo
+        object.__setattr__(self, "ppo", tuple(sorted((str(k), _freeze(v)) for k, v in ppo)))
         if self.complexity is not None:
             object.__setattr__(self, "complexity", tuple(float(c) for c in self.complexity))
         if isinstance(self.scheduler, Mapping):
@@ -197,6 +213,30 @@ class TrainConfig:
             raise ValueError(
                 f"maddpg: unknown or derived MADDPGConfig fields {bad}; valid: {sorted(valid)}"
             )
+        self._check_ppo()
+
+    def _check_ppo(self) -> None:
+        if self.learner not in LEARNERS:
+            raise ValueError(f"learner: expected one of {list(LEARNERS)}, got {self.learner!r}")
+        if self.learner != "ppo":
+            if self.ppo:
+                raise ValueError("ppo: PPOConfig overrides need learner 'ppo'")
+            return
+        from jaxcl.ppo import PPOConfig
+
+        valid = {f.name for f in dataclasses.fields(PPOConfig)} - set(_DERIVED_PPO)
+        bad = [k for k, _ in self.ppo if k not in valid]
+        if bad:
+            raise ValueError(
+                f"ppo: unknown or derived PPOConfig fields {bad}; valid: {sorted(valid)}"
+            )
+        if self.strategy != "target":
+            raise ValueError(
+                "learner: 'ppo' trains one task (strategy 'target'), got strategy "
+                f"{self.strategy!r}"
+            )
+        if self.num_envs != 1:
+            raise ValueError("num_envs: the PPO learner's envs are its n_envs setting (ppo.n_envs)")
 
     @classmethod
     def one_task(
@@ -231,6 +271,7 @@ class TrainConfig:
         d["out"] = str(self.out)
         d["tasks"] = list(self.tasks)
         d["maddpg"] = {k: _thaw(v) for k, v in self.maddpg}
+        d["ppo"] = {k: _thaw(v) for k, v in self.ppo}
         if self.complexity is not None:
             d["complexity"] = list(self.complexity)
         return json.loads(json.dumps(d))
@@ -288,6 +329,25 @@ class TrainConfig:
                 )
         complexity = self.complexity or (0.0,) * len(tasks)
         pool = [PoolEntry(t.name, t.n_agents, c) for t, c in zip(tasks, complexity, strict=True)]
+        ppo = None
+        if self.learner == "ppo":
+            from jaxcl.ppo import PPOConfig
+
+            if family != "multiwalker":  # jaxcl evaluate and the ceilings read MADDPG actors
+                raise ValueError(
+                    f"learner: 'ppo' trains MultiWalker (issue 30's walker); {family} pools "
+                    "train MADDPG"
+                )
+
+            sizes = slot_sizes(family, n_max, l_max)
+            ppo = PPOConfig(
+                obs_dim=sizes.obs_dim,
+                act_dim=sizes.act_dim,
+                n_agents=n_max,
+                act_low=sizes.act_low,
+                act_high=sizes.act_high,
+                **{k: _thaw(v) if k != "hidden" else tuple(v) for k, v in self.ppo},
+            )
         return Run(
             tasks={t.name: t for t in tasks},
             pool=tuple(pool),
@@ -295,6 +355,7 @@ class TrainConfig:
             n_max=n_max,
             l_max=l_max,
             maddpg=mcfg,
+            ppo=ppo,
         )
 
 
@@ -307,6 +368,8 @@ class Run(NamedTuple):
     n_max: int
     l_max: int
     maddpg: MADDPGConfig
+    ppo: Any = None
+    """The :class:`~jaxcl.ppo.PPOConfig` with ``learner="ppo"``, else None."""
 
 
 def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[str]:
@@ -326,7 +389,9 @@ def config_differences(saved: Mapping[str, Any], config: TrainConfig) -> list[st
     saved = dict(saved)
     resolved = saved.pop("maddpg_resolved", None)
     # Runs saved before ``backend`` existed all ran the host loop, before ``num_envs`` one env.
-    saved = _normalised({"backend": "pettingzoo", "num_envs": 1, **saved}, defaults)
+    # ... and before ``learner`` the MADDPG one.
+    base = {"backend": "pettingzoo", "num_envs": 1, "learner": "maddpg", "ppo": {}}
+    saved = _normalised({**base, **saved}, defaults)
     out = []
     if resolved is not None:
         # What the run trained with, whatever a preset means today.
@@ -396,7 +461,7 @@ def _missing_complexity(strategy: str, what: str) -> str:
 
 def uses_jax(config: TrainConfig) -> bool:
     """Whether ``config`` runs on the jitted JAX path: backend ``jax`` and a spread pool."""
-    if config.backend != "jax":
+    if config.backend != "jax" or config.learner != "maddpg":
         return False
     return config.resolve().family == "spread"
 

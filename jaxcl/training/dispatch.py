@@ -38,6 +38,10 @@ def train(
     """
     if uses_jax(config):
         return train_group([config], resume=resume, programs=programs)[0]
+    if config.learner == "ppo":
+        from jaxcl.training.ppo_host import PPOTrainer
+
+        return PPOTrainer(config, resume=resume).run()
     return Trainer(config, resume=resume).run()
 
 

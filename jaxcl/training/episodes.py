@@ -24,6 +24,12 @@ from jaxcl.envs.rollout import stack_obs
 TRAIN_STREAM, EVAL_STREAM, SAMPLER_STREAM = 0, 1, 2
 
 
+def crossed(before: int, after: int, every: int) -> bool:
+    """Whether episodes ``before + 1 … after`` include a multiple of ``every`` (0 = never): with
+    one episode at a time, ``after % every == 0``. (When a host loop evaluates or checkpoints.)"""
+    return bool(every) and after // every > before // every
+
+
 def episode_seed(seed: int, episode: int) -> int:
     """Env reset seed of training episode ``episode`` (0-based) of a run with ``seed``."""
     return int(np.random.SeedSequence([seed, TRAIN_STREAM, episode]).generate_state(1)[0])

@@ -80,6 +80,7 @@ from jaxcl.training.checkpoint import keys_from_data, keys_to_data
 from jaxcl.training.config import TrainConfig
 from jaxcl.training.episodes import (
     SAMPLER_STREAM,
+    crossed,
     episode_seed,
     eval_seeds,
     run_episode,
@@ -374,9 +375,9 @@ class Trainer:
                             self.log.write(adv)
                     # The final evaluation comes before the final checkpoint, so that a resume
                     # from that checkpoint does not evaluate (and log) it a second time.
-                    if _crossed(before, self.episode, cfg.eval_every) or self._done():
+                    if crossed(before, self.episode, cfg.eval_every) or self._done():
                         self._evaluate_all()
-                    if group.save_due(self.episode) or _crossed(
+                    if group.save_due(self.episode) or crossed(
                         before, self.episode, cfg.checkpoint_every
                     ):
                         self.save()
@@ -414,12 +415,6 @@ class Trainer:
                 (round(upd / seg, 4), round((loop - upd) / seg, 4)) if seg > 0 else (None, None)
             ),
         )
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    """Whether episodes ``before + 1 … after`` include a multiple of ``every`` (0 = never): with
-    one episode at a time, ``after % every == 0``."""
-    return bool(every) and after // every > before // every
 
 
 def _jsonable_state(value: Any) -> Any:  # a NumPy generator state, JSON-safe

@@ -30,6 +30,11 @@ each type, in the order they are written (:data:`FIELDS`, schema :data:`RECORD_V
 * ``advance`` — the scheduler moved on: :class:`~jaxcl.curriculum.Event`'s ``reason``
   (``"threshold"``, ``"timeout"``), ``from_task``, ``to_task``, ``episode``, ``task_episodes``,
   ``success_rate`` (over the window's episodes, exact ``k / n``).
+* ``ppo_update`` — one update of the PPO learner (``learner="ppo"``), after the episode that
+  filled its rollout: ``episode``, ``update_step`` (updates so far) and
+  :data:`PPO_UPDATE_FIELDS` (``n_valid`` samples; the means over its minibatch steps of the loss
+  terms, ``approx_kl``, ``clip_fraction``, ``grad_norm``; ``explained_variance`` of the rollout's
+  values; the policy's mean ``std`` after it; ``nonfinite_steps`` skipped).
 * ``resume`` — the run continued: ``step`` (the checkpoint restored = episodes done), ``skipped``
   (``[step, reason]`` of each unreadable newer step, moved aside).
 * ``stop`` — training stopped on a non-finite loss or gradient: ``reason`` (``"nonfinite"``),
@@ -67,6 +72,22 @@ UPDATE_FIELDS = (
     "target_mean",
     "critic_grad_norm",
     "actor_grad_norm",
+)
+
+#: The metrics of one PPO update (:class:`jaxcl.ppo.update.UpdateMetrics`) a ``ppo_update``
+#: record holds, in order.
+PPO_UPDATE_FIELDS = (
+    "n_valid",
+    "loss",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "grad_norm",
+    "explained_variance",
+    "std",
+    "nonfinite_steps",
 )
 
 #: Each record type's fields, in the order they are written (``type`` first).
@@ -110,6 +131,7 @@ FIELDS: Mapping[str, tuple[str, ...]] = MappingProxyType(
             "task_episodes",
             "success_rate",
         ),
+        "ppo_update": ("type", "episode", "env_steps", "update_step", *PPO_UPDATE_FIELDS),
         "resume": ("type", "step", "env_steps", "skipped"),
         "stop": ("type", "reason", "update", "episode", "env_steps", "message"),
     }
@@ -228,6 +250,28 @@ def update(
         "n": int(n),
         "update_step": int(update_step),
         **{f: mean(f, s) for f, s in zip(UPDATE_FIELDS, sums, strict=True)},
+    }
+
+
+def ppo_update(
+    *, episode: int, env_steps: int, update_step: int, metrics: Mapping[str, Any]
+) -> dict[str, Any]:
+    """A ``ppo_update`` record: one PPO update on one rollout (the learner of
+    :mod:`jaxcl.training.ppo_host`), after the episode ``episode`` that filled the rollout;
+    ``metrics`` holds :data:`PPO_UPDATE_FIELDS` (NaN becomes null)."""
+
+    def plain(f: str) -> Any:
+        v = np.asarray(metrics[f]).item()
+        if isinstance(v, float) and not np.isfinite(v):
+            return None
+        return v
+
+    return {
+        "type": "ppo_update",
+        "episode": int(episode),
+        "env_steps": int(env_steps),
+        "update_step": int(update_step),
+        **{f: plain(f) for f in PPO_UPDATE_FIELDS},
     }
 
 

@@ -156,7 +156,7 @@ def precedes_checkpoint(rec: Mapping[str, Any], episodes_done: int) -> bool:
     kind = rec.get("type")
     if kind == "eval":
         return int(rec.get("episodes_done", math.inf)) <= episodes_done
-    if kind in ("episode", "update", "advance"):
+    if kind in ("episode", "update", "ppo_update", "advance"):
         return int(rec.get("episode", math.inf)) < episodes_done
     return kind == "resume" and int(rec.get("step", math.inf)) <= episodes_done
 

@@ -1,0 +1,160 @@
+"""The PPO host loop (learner="ppo"): records, sample accounting, truncation bootstrap, exact
+resume, config refusals — on the real PettingZoo MultiWalker (tiny-mw2: two walkers, 10-step
+episodes, so most episodes end by the time limit)."""
+
+import jax
+import numpy as np
+import pytest
+
+from jaxcl.training import TrainConfig, read_jsonl, train
+from jaxcl.training.ppo_host import PPOTrainer
+
+from .helpers import SUITE
+
+#: Small PPO: 2 envs, rollouts of >= 2·8·2 = 32 samples, minibatches of 16, 2 epochs.
+TINY_PPO = {"n_envs": 2, "n_steps": 8, "minibatch_size": 16, "n_epochs": 2, "hidden": (16, 16)}
+
+
+def _config(out, **kw) -> TrainConfig:
+    base = dict(
+        tasks=("tiny-mw2",),
+        suite=SUITE,
+        episodes=8,
+        seed=0,
+        eval_every=4,
+        eval_episodes=1,
+        checkpoint_every=4,
+        checkpoint_minutes=0,
+        out=out,
+        learner="ppo",
+        ppo=TINY_PPO,
+        backend="pettingzoo",
+        progress=False,
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+def _records(path):
+    return [
+        {k: v for k, v in r.items() if k != "wall_s"}
+        for r in read_jsonl(path)
+        if r["type"] in ("episode", "ppo_update", "eval")
+    ]
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ppo") / "run"
+    t = PPOTrainer(_config(out))
+    summary = t.run()
+    return out, t, summary
+
+
+def test_records_and_sample_accounting(straight):
+    out, t, summary = straight
+    recs = read_jsonl(out / "metrics.jsonl")
+    eps = [r for r in recs if r["type"] == "episode"]
+    ups = [r for r in recs if r["type"] == "ppo_update"]
+    assert [r["episode"] for r in eps] == list(range(8))
+    assert summary["episodes"] == 8 and summary["env_steps"] == sum(r["length"] for r in eps)
+    # Every walker's step is one sample: those updated on plus the rollout still collecting.
+    n_walkers = 2
+    assert sum(u["n_valid"] for u in ups) + t.fill == n_walkers * summary["env_steps"]
+    assert ups and all(u["n_valid"] >= t.pcfg.rollout_size for u in ups)
+    assert summary["updates"] == len(ups) == int(t.state.step)
+    assert all(u["nonfinite_steps"] == 0 for u in ups)
+    # An update follows the last episode of the round that filled the rollout.
+    kinds = [(r["type"], r["episode"]) for r in recs if r["type"] in ("episode", "ppo_update")]
+    for u in ups:
+        assert kinds[kinds.index(("ppo_update", u["episode"])) - 1] == ("episode", u["episode"])
+        assert u["episode"] % 2 == 1  # rounds of 2 envs
+    assert [r["episodes_done"] for r in recs if r["type"] == "eval"] == [4, 8]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["4", "8"]
+
+
+def test_truncated_episodes_bootstrap_their_final_value(tmp_path, monkeypatch):
+    # tiny-mw2's 10-step limit truncates the episodes that do not fall: their last sample's
+    # return must include γ·V(final obs), a fallen walker's not. Record what GAE is given.
+    t = PPOTrainer(_config(tmp_path / "run", episodes=2))
+    seen = {}
+    real_gae = t.gae
+
+    def spy(rewards, values, term, trunc, boot, last, valid):
+        seen.update(term=np.asarray(term), trunc=np.asarray(trunc), boot=np.asarray(boot))
+        return real_gae(rewards, values, term, trunc, boot, last, valid)
+
+    monkeypatch.setattr(t, "gae", spy)
+    t.run()
+    cut = seen["trunc"] & ~seen["term"]
+    assert cut.any(), "no truncated episode in the round: pick a task whose walkers survive"
+    assert np.all(seen["boot"][~cut] == 0.0)
+    assert np.all(np.isfinite(seen["boot"][cut])) and np.any(seen["boot"][cut] != 0.0)
+    # The bootstrap is the critic's value of the final observation, for every truncated walker.
+    assert cut.sum() == 2 * seen["trunc"].any(axis=(0, 2)).sum()
+
+
+@pytest.mark.slow  # a second run of 8 episodes (≈ 10 s on the loaded 2-core machine)
+def test_resume_is_exact(tmp_path, straight):
+    out_a, a, _ = straight
+    out_b = tmp_path / "run"
+    train(_config(out_b, episodes=4))
+    b = PPOTrainer(_config(out_b), resume=True)
+    assert b.run_group.resumed_from == 4 and b.episode == 4 and b.fill == a_fill_at(out_a, 4)
+    b.run()
+    assert a.updates == b.updates > 0 and a.env_steps == b.env_steps and a.fill == b.fill
+    for x, y in zip(jax.tree.leaves(a.state), jax.tree.leaves(b.state), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert _records(out_a / "metrics.jsonl") == _records(out_b / "metrics.jsonl")
+
+
+def a_fill_at(out, episodes):
+    """Samples collected but not yet updated on after ``episodes`` episodes (from the log)."""
+    recs = read_jsonl(out / "metrics.jsonl")
+    steps = sum(r["length"] for r in recs if r["type"] == "episode" and r["episode"] < episodes)
+    used = sum(r["n_valid"] for r in recs if r["type"] == "ppo_update" and r["episode"] < episodes)
+    return 2 * steps - used
+
+
+def test_config_refusals(tmp_path):
+    with pytest.raises(ValueError, match="learner: expected one of"):
+        _config(tmp_path, learner="sac")
+    with pytest.raises(ValueError, match="strategy 'target'"):
+        _config(tmp_path, tasks=("tiny-mw2", "tiny-mw2b"), strategy="random")
+    with pytest.raises(ValueError, match=r"ppo: unknown or derived PPOConfig fields \['obs_dim'\]"):
+        _config(tmp_path, ppo={"obs_dim": 3})
+    with pytest.raises(ValueError, match="need learner 'ppo'"):
+        _config(tmp_path, learner="maddpg")
+    with pytest.raises(ValueError, match="PPOConfig.gamma"):
+        _config(tmp_path, ppo={**TINY_PPO, "gamma": 2.0}).resolve()
+    # A MADDPG run saved before `learner` existed is no change for a MADDPG config.
+    from jaxcl.training import config_differences
+
+    cfg = _config(tmp_path, learner="maddpg", ppo={})
+    saved = cfg.to_json()
+    del saved["learner"], saved["ppo"]
+    assert config_differences(saved, cfg) == []
+    assert config_differences(saved, _config(tmp_path)) != []
+
+
+def test_the_saved_policy_evaluates_as_the_trainer_did(straight):
+    # experiments/multiwalker_evaluate.py's path: load_actors + actor_host_policy on the real
+    # env give the trainer's last evaluation back, episode for episode.
+    from jaxcl.envs import make_env
+    from jaxcl.evaluation import actor_host_policy, load_actors
+    from jaxcl.training import eval_seeds, run_episode
+
+    out, t, summary = straight
+    run = load_actors(out)
+    assert run.step == 8 and run.config.learner == "ppo"
+    task = t.spec.tasks["tiny-mw2"]
+    env = make_env(task)
+    try:
+        policy = actor_host_policy(run, task, env)
+        (seed,) = eval_seeds(0, 8, 1)
+        got = run_episode(env, policy, seed)
+    finally:
+        env.close()
+    final = summary["final_eval"]
+    assert final["episodes_done"] == 8
+    np.testing.assert_allclose(got.returns.mean(), final["return_mean"], rtol=1e-6)
+    assert got.length == final["length_mean"]
