@@ -80,7 +80,6 @@ from jaxcl.training.checkpoint import keys_from_data, keys_to_data
 from jaxcl.training.config import TrainConfig
 from jaxcl.training.episodes import (
     SAMPLER_STREAM,
-    crossed,
     episode_seed,
     eval_seeds,
     run_episode,
@@ -373,14 +372,8 @@ class Trainer:
                         for ev in events:
                             adv = records.advance(env_steps=rec["env_steps"], event=ev._asdict())
                             self.log.write(adv)
-                    # The final evaluation comes before the final checkpoint, so that a resume
-                    # from that checkpoint does not evaluate (and log) it a second time.
-                    if crossed(before, self.episode, cfg.eval_every) or self._done():
-                        self._evaluate_all()
-                    if group.save_due(self.episode) or crossed(
-                        before, self.episode, cfg.checkpoint_every
-                    ):
-                        self.save()
+                    done = self._done()
+                    group.after_episodes(before, self.episode, done, self._evaluate_all, self.save)
                     bar.update(self.episode, self.env_steps, task=task_name)
                     if signals.signum is not None:
                         stopped = signals.name

@@ -45,6 +45,7 @@ from jaxcl.paths import check_writable
 from jaxcl.training import records
 from jaxcl.training.checkpoint import CheckpointStore, NoCheckpointError, Restored
 from jaxcl.training.config import BACKENDS, TrainConfig, config_differences
+from jaxcl.training.episodes import crossed
 from jaxcl.training.lock import FolderLock
 from jaxcl.training.run_dir import check_log_present, refuse_existing_run, write_config
 from jaxcl.training.runlog import RunLog, precedes_checkpoint, read_jsonl
@@ -256,6 +257,24 @@ class RunGroup:
             and since is not None
             and (time.perf_counter() - since >= 60.0 * c.checkpoint_minutes)
         )
+
+    def after_episodes(
+        self,
+        before: int,
+        after: int,
+        done: bool,
+        evaluate: Callable[[], None],
+        save: Callable[[], None],
+    ) -> None:
+        """A host loop's work between episodes ``before`` and ``after`` (episodes done): evaluate
+        when an ``eval_every`` multiple was crossed or the budget is spent — before the
+        checkpoint, so that a resume from it does not evaluate (and log) again — then save when
+        :meth:`save_due` or a ``checkpoint_every`` multiple was crossed."""
+        c = self.configs[0]
+        if crossed(before, after, c.eval_every) or done:
+            evaluate()
+        if self.save_due(after) or crossed(before, after, c.checkpoint_every):
+            save()
 
     @contextlib.contextmanager
     def running(self) -> Iterator[StopSignals]:

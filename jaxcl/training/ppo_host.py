@@ -57,7 +57,6 @@ from jaxcl.training import records
 from jaxcl.training.checkpoint import keys_from_data, keys_to_data
 from jaxcl.training.config import TrainConfig
 from jaxcl.training.episodes import (
-    crossed,
     episode_seed,
     eval_seeds,
     run_episode,
@@ -365,12 +364,8 @@ class PPOTrainer:
                     if self.bad_update is not None:  # a NaN/inf loss or gradient: stop, as MADDPG
                         fault = (0, self.bad_update, self.episode, self.env_steps, "")
                         raise group.diverged([fault])
-                    if crossed(before, self.episode, cfg.eval_every) or self._done():
-                        self._evaluate()
-                    if group.save_due(self.episode) or crossed(
-                        before, self.episode, cfg.checkpoint_every
-                    ):
-                        self.save()
+                    done = self._done()
+                    group.after_episodes(before, self.episode, done, self._evaluate, self.save)
                     bar.update(self.episode, self.env_steps, task=task_name)
                     if signals.signum is not None:
                         stopped = signals.name
