@@ -1,7 +1,7 @@
 """MultiWalker host loop with learning against the raw env, in one process (issue 30, item 1).
 
 Usage: python benchmarks/multiwalker_host_speed.py [--env-steps 20000] [--raw-steps 10000]
-       [--learning-starts 1000] [--num-envs 1] [--label NAME]
+       [--learning-starts 1000] [--num-envs 1] [--learner maddpg|ppo] [--label NAME]
        [--out benchmarks/results/multiwalker_host_speed.jsonl]
 
 One JSON line (printed and appended to ``--out``; ``--out ''`` prints only), from one process:
@@ -23,6 +23,10 @@ One JSON line (printed and appended to ``--out``; ``--out ''`` prints only), fro
   (compilation included); ``train_wall_steps_per_s`` — env steps over the whole call (build,
   compile, final evaluation and checkpoint included); ``train_cpu_steps_per_s`` — env steps
   over the whole call's CPU seconds (less sensitive to other programs on the core).
+
+``--learner ppo`` times the PPO loop instead (:mod:`jaxcl.training.ppo_host`, its default
+settings; its timers are env / act / gae / update; the steady rate starts after its first
+update, one per ≈ 16k env steps, so give ``--env-steps`` ≥ 50 000).
 
 ``ratio`` = ``train_steps_per_s / raw_steps_per_s`` (the issue's target: >= 0.6);
 ``ratio_cpu`` = ``train_cpu_steps_per_s / raw_cpu_steps_per_s``. Also:
@@ -112,12 +116,14 @@ def train_speed(args: argparse.Namespace, out: Path) -> dict:
     """The ``jaxcl.training.train`` run (module docstring); its rates, timers and summary."""
     from jaxcl.training import TrainConfig, train
 
+    learner = {} if args.learner == "maddpg" else {"learner": args.learner}
     kw = dict(
         env_steps=args.env_steps,
         seed=args.seed,
         preset="strong",
         backend="pettingzoo",
-        maddpg={"learning_starts": args.learning_starts},
+        maddpg={"learning_starts": args.learning_starts} if not learner else {},
+        **learner,
         eval_every=0,
         eval_episodes=1,
         checkpoint_every=0,
@@ -136,7 +142,7 @@ def train_speed(args: argparse.Namespace, out: Path) -> dict:
     s = train(cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timers = s["timers_s"]
-    loop = sum(timers[k] for k in ("env", "act", "buffer", "update"))
+    loop = sum(v for k, v in timers.items() if k not in ("eval", "checkpoint"))
     steps = s["env_steps"]
     return {
         **steady_rate(out / "metrics.jsonl"),
@@ -152,6 +158,7 @@ def train_speed(args: argparse.Namespace, out: Path) -> dict:
         "update_fraction": s["update_fraction"],
         "loop_overhead_fraction": s["loop_overhead_fraction"],
         "num_envs": args.num_envs,
+        "learner": args.learner,
     }
 
 
@@ -161,6 +168,9 @@ def main() -> None:
     p.add_argument("--raw-steps", type=int, default=10_000, help="raw env steps, each side")
     p.add_argument("--learning-starts", type=int, default=1_000)
     p.add_argument("--num-envs", type=int, default=1, help="TrainConfig.num_envs (if it has it)")
+    p.add_argument("--learner", choices=("maddpg", "ppo"), default="maddpg",
+                   help="ppo: TrainConfig(learner='ppo'), PPOConfig's defaults (8 envs); "
+                   "use --env-steps >= 50000 so that updates run (one per ~16k env steps)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--label", default="", help="free text recorded with the line")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="JSONL to append to; '' = print only")
