@@ -98,6 +98,12 @@ def test_print_spells_out_every_setting_of_the_unit():
     assert got.comparison() == cfg and got.sweep.unit == "seed5"
     with pytest.raises(ValueError, match="tau=0.01 has no jaxcl curriculum flag"):
         curriculum_command(dataclasses.replace(cfg, maddpg={"tau": 0.01}))
+    # The PPO learner (issue 30's screen 2) is spelled out too.
+    ppo = dataclasses.replace(cfg, pool="multiwalker-curriculum", strategy="target", maddpg={},
+                              learner="ppo")  # fmt: skip
+    line = curriculum_command(ppo, "seed3")
+    assert line[line.index("--learner") + 1] == "ppo"
+    assert _parsed(shlex.join(line)).comparison() == ppo
 
 
 def test_a_sweep_of_strategies_prints_each_strategys_units(tmp_path, capsys):
