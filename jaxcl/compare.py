@@ -207,6 +207,8 @@ def _prepare(cfg: ComparisonConfig, scored: dict | None = None) -> _Prepared:
         )
         for seed in cfg.seeds
     )
+    if uses_jax(configs[0]):  # one program for every seed: --jobs does not apply, show its bar
+        configs = tuple(dataclasses.replace(c, progress=None) for c in configs)
     return _Prepared(suite, complexity, tuple(order), configs, t0)
 
 

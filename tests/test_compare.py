@@ -721,3 +721,34 @@ def test_older_summaries_get_the_missing_fields_from_their_logs(tmp_path):
     assert add_missing_fields(new, tmp_path) == new  # complete rows need no log
     with pytest.raises(ValueError, match=r"seed0.*metrics.jsonl: missing"):
         add_missing_fields(old, tmp_path)
+
+
+def test_jobs_hides_the_bar_of_host_processes_only(tmp_path, monkeypatch):
+    # --jobs > 1 runs host-loop seeds in parallel processes, whose bars would interleave, so
+    # they get none; a jax seed group is one program whatever --jobs says, so it keeps its bar
+    # (the table scripts pass --jobs 2 by default: a jax table's log used to stay empty).
+    import jaxcl.compare as cmp
+
+    monkeypatch.setattr(
+        cmp,
+        "pool_scores",
+        lambda pool, *a: [
+            {"name": t.name, "n_agents": t.n_agents, "combined": {"mean": 0.0}}
+            for t in cmp.load_suite(pool).tasks
+        ],
+    )
+    kw = dict(pool="spread-curriculum", protocol=CurriculumProtocol(budget_steps=100), seeds=(0, 1))
+    shown = {}
+    for backend in ("jax", "pettingzoo"):
+        for jobs in (1, 2):
+            out = tmp_path / f"{backend}{jobs}"
+            out.mkdir()
+            prep = cmp._prepare(
+                cmp.ComparisonConfig(strategy="complexity", out=out, backend=backend,
+                                     jobs=jobs, **kw)  # fmt: skip
+            )
+            shown[backend, jobs] = {c.progress for c in prep.configs}
+    assert shown == {
+        ("jax", 1): {None}, ("jax", 2): {None},
+        ("pettingzoo", 1): {None}, ("pettingzoo", 2): {False},
+    }  # fmt: skip
