@@ -744,8 +744,9 @@ def test_jobs_hides_the_bar_of_host_processes_only(tmp_path, monkeypatch):
             out = tmp_path / f"{backend}{jobs}"
             out.mkdir()
             prep = cmp._prepare(
-                cmp.ComparisonConfig(strategy="complexity", out=out, backend=backend,
-                                     jobs=jobs, **kw)  # fmt: skip
+                cmp.ComparisonConfig(
+                    strategy="complexity", out=out, backend=backend, jobs=jobs, **kw
+                )  # fmt: skip
             )
             shown[backend, jobs] = {c.progress for c in prep.configs}
     assert shown == {
