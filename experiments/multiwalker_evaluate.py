@@ -1,25 +1,18 @@
-"""A MultiWalker run's final policy on the real env, beside the random and zero-action policies.
+"""A MultiWalker run's final policy on the real env, beside the random and zero-action policies,
+with its learning curve: the JSON file behind the MultiWalker results.
 
 Usage:
     python experiments/multiwalker_evaluate.py --run-dir runs/mw_strong --episodes 50 \
         --out experiments/results/multiwalker_strong/evaluation.json
     python experiments/multiwalker_evaluate.py --run-dir DIR --episodes 2   # prints, writes nothing
 
-``jaxcl evaluate`` runs on the JAX Simple Spread only; this evaluates a ``jaxcl train`` MultiWalker
-folder's newest checkpoint (or ``--step``) on the PettingZoo env it trained on. Three policies
-face the same episodes (episode ``e`` resets with ``--seed + e``):
-
-* ``run`` — the run's deterministic actors (no exploration noise);
-* ``random`` — uniform random actions (:func:`jaxcl.envs.random_policy`);
-* ``zero`` — zero torque for every walker.
-
-Per policy: mean per-walker return and its standard error over episodes, success rate (no fall
-and a quarter of the course, :mod:`jaxcl.envs.multiwalker`), falls per episode (an episode that
-ends with a walker fallen or the package dropped: the env stops at the first fall), package
-displacement (Box2D units, mean, SE, max), and episode length. Also the run's learning curve
-from its ``metrics.jsonl``: every in-training evaluation record, and training episodes in bins
-of ``--bin`` episodes (mean return, fall rate, mean displacement, mean length). Reads the run
-folder only.
+The evaluation itself is ``jaxcl evaluate RUN_DIR`` (:mod:`jaxcl.evaluation_multiwalker`: a
+run of either learner, MADDPG or PPO; episode ``e`` resets with ``--seed + e`` for every
+policy): per policy the mean per-walker return and its standard error, success rate, falls per
+episode, package displacement (mean, SE, max) and episode length. This script adds the run's
+learning curve from its ``metrics.jsonl``: every in-training evaluation record, and training
+episodes in bins of ``--bin`` episodes (mean return, fall rate, mean displacement, mean length),
+and the provenance. Reads the run folder only.
 """
 
 from __future__ import annotations
@@ -31,39 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcl.envs import make_env, random_policy
-from jaxcl.evaluation import actor_host_policy, load_actors
+from jaxcl.evaluation import read_run_config, run_family
+from jaxcl.evaluation_multiwalker import evaluate_multiwalker, policy_line
 from jaxcl.metadata import run_metadata
-from jaxcl.tasks import MultiWalkerTask
-from jaxcl.training import run_episode
-
-
-def _se(x: np.ndarray) -> float:
-    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
-
-
-def evaluate_policy(env, policy, seeds) -> dict:
-    """Runs ``policy`` on ``env`` for every seed; the summary described in the module doc."""
-    ret, disp, length, fell, success = [], [], [], [], []
-    for s in seeds:
-        r = run_episode(env, policy, int(s))
-        ret.append(float(r.returns.mean()))
-        disp.append(r.displacement)
-        length.append(r.length)
-        fell.append(bool(env.fell))
-        success.append(r.success)
-    ret, disp = np.array(ret), np.array(disp)
-    return {
-        "episodes": len(seeds),
-        "return_mean": float(ret.mean()),
-        "return_se": _se(ret),
-        "success_rate": float(np.mean(success)),
-        "falls_per_episode": float(np.mean(fell)),
-        "package_displacement_mean": float(disp.mean()),
-        "package_displacement_se": _se(disp),
-        "package_displacement_max": float(disp.max()),
-        "length_mean": float(np.mean(length)),
-    }
 
 
 def training_curve(metrics: list[dict], bin_episodes: int) -> dict:
@@ -113,48 +76,30 @@ def main() -> None:
     if args.episodes < 1:
         p.error("--episodes: must be at least 1")
 
-    run = load_actors(args.run_dir, args.step)
-    spec = run.config.resolve()
-    task = spec.tasks[run.config.target_task]
-    if not isinstance(task, MultiWalkerTask):
-        p.error(f"--run-dir: {args.run_dir} is a {spec.family} run; use `jaxcl evaluate` for it")
-    env = make_env(task)
-
-    def zero(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return np.zeros((task.n_walkers, run.maddpg.act_dim), np.float32)
-
-    seeds = args.seed + np.arange(args.episodes)
-    rows, t0 = {}, time.perf_counter()
-    policies = (
-        ("run", actor_host_policy(run, task, env)),
-        ("random", random_policy(env)),
-        ("zero", zero),
+    if run_family(args.run_dir) != "multiwalker":
+        p.error(f"--run-dir: {args.run_dir} is not a MultiWalker run; use `jaxcl evaluate` for it")
+    t0 = time.perf_counter()
+    row = evaluate_multiwalker(
+        args.run_dir,
+        episodes=args.episodes,
+        seed=args.seed,
+        step=args.step,
+        report=lambda name, r: print(policy_line(name, r), flush=True),
     )
-    for name, policy in policies:
-        t = time.perf_counter()
-        rows[name] = evaluate_policy(env, policy, seeds)
-        r = rows[name]
-        print(
-            f"{name:>6}: return {r['return_mean']:8.2f} ± {r['return_se']:.2f}  "
-            f"success {r['success_rate']:.2f}  falls/ep {r['falls_per_episode']:.2f}  "
-            f"displacement {r['package_displacement_mean']:6.2f} ± "
-            f"{r['package_displacement_se']:.2f} (max {r['package_displacement_max']:.2f})  "
-            f"length {r['length_mean']:.0f}  [{time.perf_counter() - t:.0f} s]",
-            flush=True,
-        )
     metrics = [json.loads(line) for line in (args.run_dir / "metrics.jsonl").open()]
     env_steps = max((m.get("env_steps", 0) for m in metrics), default=0)
     out = {
         "experiment": "multiwalker_evaluate",
         "run_dir": str(args.run_dir),
-        "task": task.name,
-        "checkpoint_step": run.step,
-        "checkpoint_verified": run.verified,
+        "task": row["task"],
+        "learner": row["learner"],
+        "checkpoint_step": row["step"],
+        "checkpoint_verified": row["verified"],
         "env_steps_trained": int(env_steps),
-        "maddpg": run.config.maddpg,
-        "preset": run.config.preset,
-        "episode_seeds": [int(seeds[0]), int(seeds[-1])],
-        "policies": rows,
+        "maddpg": read_run_config(args.run_dir)[1].maddpg,
+        "preset": row["preset"],
+        "episode_seeds": row["episode_seeds"],
+        "policies": row["policies"],
         "training_curve": training_curve(metrics, args.bin),
         "wall_s": round(time.perf_counter() - t0, 1),
         "metadata": run_metadata(),

@@ -494,8 +494,10 @@ class Curriculum:
 @dataclasses.dataclass(frozen=True)
 class Evaluate:
     """Evaluate a training run's deterministic policy (its newest checkpoint, or --step), or a
-    reference policy, on a Simple Spread task against the four ceilings (random, greedy,
-    braking, assignment), with gap closed = (R - R_random) / (R_assignment - R_random).
+    reference policy. Simple Spread: against the four ceilings (random, greedy, braking,
+    assignment), with gap closed = (R - R_random) / (R_assignment - R_random). MultiWalker (a
+    run of either learner, on the real env): beside the random and zero-action policies on the
+    same episodes (return, success, falls per episode, package displacement).
 
     Example: jaxcl evaluate runs/train --episodes 1000 --json
     """
@@ -511,24 +513,29 @@ class Evaluate:
     """Instead of a run: a reference policy."""
     suite: SuiteName = None
     """Built-in suite name or suite TOML path to look --task up in."""
-    episodes: int = 1000
-    """Evaluation episodes (the same spawns for the run and the ceilings)."""
-    seed: int = 0
-    """Evaluation seed."""
+    episodes: Annotated[int | None, optional("INT", "1000 spread, 50 MultiWalker")] = None
+    """Evaluation episodes (the same spawns for the run and the ceilings or baselines)."""
+    seed: Annotated[int | None, optional("INT", "0 spread, 10000 MultiWalker")] = None
+    """Evaluation seed (MultiWalker: episode e resets with seed + e)."""
     step: Step = None
     """Checkpoint step to evaluate."""
     json: bool = False
     """Print one JSON object instead of a paragraph."""
 
     def run(self) -> int:
-        from jaxcl.evaluation import evaluate, evaluate_text
+        from jaxcl.evaluation import evaluate, evaluate_text, run_family
 
+        if self.run_dir and not self.policy and run_family(self.run_dir) == "multiwalker":
+            from jaxcl.evaluation_multiwalker import print_evaluation
+
+            kw = dict(task=self.task, episodes=self.episodes, seed=self.seed, step=self.step)
+            return print_evaluation(self.run_dir, suite=self.suite, as_json=self.json, **kw)
         row = evaluate(
             self.run_dir,
             task=self.task,
             policy=self.policy,
-            episodes=self.episodes,
-            seed=self.seed,
+            episodes=1000 if self.episodes is None else self.episodes,
+            seed=0 if self.seed is None else self.seed,
             step=self.step,
             suite=self.suite,
         )

@@ -124,7 +124,8 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 
 def check_seeds(cmd: Any) -> None:
     """ValueError naming ``--seed``/``--seeds`` when a seed is outside ``[0, SEED_MAX]``."""
-    seeds = [("--seed", getattr(cmd, "seed", 0))]
+    seed = getattr(cmd, "seed", None)  # None: the command's own default
+    seeds = [] if seed is None else [("--seed", seed)]
     if isinstance(getattr(cmd, "seeds", None), str):
         seeds += [("--seeds", s) for s in parse_seeds(cmd.seeds)]
     for flag, seed in seeds:

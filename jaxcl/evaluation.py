@@ -175,6 +175,15 @@ def read_run_config(run_dir: Path) -> tuple[dict[str, Any], TrainConfig]:
     return saved, TrainConfig.from_json(saved)
 
 
+def run_family(run_dir: str | Path) -> str:
+    """The family (``"spread"`` or ``"multiwalker"``) a training run folder trained on.
+
+    Raises:
+        ValueError: the folder has no ``config.json``.
+    """
+    return read_run_config(Path(run_dir))[1].resolve().family
+
+
 def ceiling_rows(task: SpreadTask, episodes: int, seed: int) -> dict[str, list[dict]]:
     """``{policy: [summary]}`` of the four ceilings (:data:`CEILINGS`) on ``task``'s episodes
     of ``seed``: the ``references`` of :func:`evaluate` and :func:`evaluate_actor`."""
@@ -188,16 +197,15 @@ def load_policy(run_dir: str | Path, step: int | None = None) -> RunPolicy:
     evaluation and scoring on the JAX Simple Spread (:func:`load_actors` with a family check).
 
     Raises:
-        ValueError: anything :func:`load_actors` refuses, or a MultiWalker run (evaluation runs
-            on the JAX Simple Spread only; ``experiments/multiwalker_evaluate.py`` evaluates a
-            MultiWalker run on the real env).
+        ValueError: anything :func:`load_actors` refuses, or a MultiWalker run (this path runs
+            the JAX Simple Spread only; :mod:`jaxcl.evaluation_multiwalker` evaluates a
+            MultiWalker run on the real env, as ``jaxcl evaluate RUN_DIR`` does).
     """
-    _, config = read_run_config(Path(run_dir))
-    family = config.resolve().family
+    family = run_family(run_dir)
     if family != "spread":
         raise ValueError(
-            f"{run_dir}: a run's policy is evaluated and scored on the JAX Simple Spread only; "
-            f"this run is {family}"
+            f"{run_dir}: a run's policy is scored on the JAX Simple Spread only; this run is "
+            f"{family} (`jaxcl evaluate {run_dir}` evaluates it on the real env)"
         )
     return load_actors(run_dir, step)
 
@@ -259,7 +267,7 @@ def actor_host_policy(
     run: RunPolicy, task: Task, env: Any
 ) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
     """A run's deterministic actors as a host policy on a PettingZoo env, either family (for a
-    MultiWalker run, which :func:`evaluate` cannot run: ``experiments/multiwalker_evaluate.py``).
+    MultiWalker run, which :func:`evaluate` cannot run: :mod:`jaxcl.evaluation_multiwalker`).
 
     The policy lays the raw observations into the run's slots
     (:func:`jaxcl.envs.slots.slot_obs`) and acts with :func:`jaxcl.maddpg.acting.greedy`, jitted;

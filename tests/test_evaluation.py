@@ -132,7 +132,6 @@ def test_multiwalker_run_actors_load_and_evaluate_on_the_real_env(tmp_path):
     # load_policy (JAX Simple Spread only) refuses a MultiWalker run by name; load_actors reads
     # its actors, which experiments/multiwalker_evaluate.py runs on the PettingZoo env through
     # actor_host_policy: the host loop's greedy actions, bit for bit.
-    import importlib.util
 
     from jaxcl.envs import make_env
     from jaxcl.envs.rollout import stack_obs
@@ -158,11 +157,75 @@ def test_multiwalker_run_actors_load_and_evaluate_on_the_real_env(tmp_path):
     assert actions.shape == (2, 4) and np.all(np.abs(actions) <= 1.0)
     np.testing.assert_array_equal(actions, host_loop[:2])
 
+    from jaxcl.evaluation_multiwalker import episode_summary
+
+    row = episode_summary(env, policy, [0, 1])
+    assert row["episodes"] == 2 and 0.0 <= row["falls_per_episode"] <= 1.0
+    assert np.isfinite(row["return_mean"]) and np.isfinite(row["package_displacement_mean"])
+    assert row["length_mean"] <= 10  # tiny-mw2's max_cycles
+
+
+def test_jaxcl_evaluate_reports_a_multiwalker_run_beside_random_and_zero(tmp_path, capsys):
+    # `jaxcl evaluate RUN_DIR` on a MultiWalker run: the run's greedy policy and the two
+    # baselines on the same reset seeds (seed + e), each summary equal to episode_summary's;
+    # the experiment script writes the same policies with the run's learning curve.
+    import importlib.util
+    import json
+    import sys
+
+    from jaxcl.cli import main
+    from jaxcl.envs import make_env, random_policy
+    from jaxcl.evaluation import actor_host_policy, load_actors
+    from jaxcl.evaluation_multiwalker import episode_summary, evaluate_multiwalker, zero_policy
+
+    from .training.helpers import tiny_config
+
+    out = tmp_path / "mw"
+    train(tiny_config(out, tasks=("tiny-mw2",), episodes=2, eval_every=0, checkpoint_every=0))
+    assert main(["evaluate", str(out), "--episodes", "2", "--seed", "7", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["task"] == "tiny-mw2" and row["learner"] == "maddpg" and row["step"] == 2
+    assert row["episode_seeds"] == [7, 8] and list(row["policies"]) == ["run", "random", "zero"]
+    run = load_actors(out)
+    task = run.config.resolve().tasks["tiny-mw2"]
+    env = make_env(task)
+    expected = {
+        "run": episode_summary(env, actor_host_policy(run, task, env), [7, 8]),
+        "random": episode_summary(env, random_policy(env), [7, 8]),
+        "zero": episode_summary(env, zero_policy(2), [7, 8]),
+    }
+    assert row["policies"] == expected
+    # The text form: one line per policy as it finishes, then the heading and the lines again.
+    assert main(["evaluate", str(out), "--episodes", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "reset seeds 10000–10000" in text and text.count("falls/ep") == 6
+    assert main(["evaluate", str(out), "--seed", "-1"]) == 2  # one line, nothing evaluated
+    assert main(["evaluate", str(out), "--episodes", "0"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert "--seed: expected an integer in [0, 2**32 - 1], got -1" in err[0]
+    assert err[1] == "jaxcl: error: --episodes: expected an integer >= 1, got 0"
+    with pytest.raises(ValueError, match="--episodes: expected an integer >= 1, got 0"):
+        evaluate_multiwalker(out, episodes=0)
+    with pytest.raises(ValueError, match=r"baselines: \['greedy'\] unknown"):
+        evaluate_multiwalker(out, episodes=1, baselines=("greedy",))
+    with pytest.raises(ValueError, match="'tiny-n1-m1' is not a MultiWalker task"):
+        evaluate_multiwalker(out, episodes=1, task="tiny-n1-m1")
+    with pytest.raises(ValueError, match="a spread run, not MultiWalker"):
+        spread = tmp_path / "spread"
+        train(tiny_config(spread, episodes=2, eval_every=0, checkpoint_every=0))
+        evaluate_multiwalker(spread, episodes=1)
+
     path = Path(__file__).parents[1] / "experiments" / "multiwalker_evaluate.py"
     module_spec = importlib.util.spec_from_file_location("multiwalker_evaluate", path)
     mod = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(mod)
-    row = mod.evaluate_policy(env, policy, [0, 1])
-    assert row["episodes"] == 2 and 0.0 <= row["falls_per_episode"] <= 1.0
-    assert np.isfinite(row["return_mean"]) and np.isfinite(row["package_displacement_mean"])
-    assert row["length_mean"] <= 10  # tiny-mw2's max_cycles
+    result = tmp_path / "evaluation.json"
+    argv = ["x", "--run-dir", str(out), "--episodes", "2", "--seed", "7", "--out", str(result)]
+    old_argv, sys.argv = sys.argv, argv
+    try:
+        mod.main()
+    finally:
+        sys.argv = old_argv
+    written = json.loads(result.read_text())
+    assert written["policies"] == expected and written["learner"] == "maddpg"
+    assert written["training_curve"]["train_bins"][0]["episodes"] == [0, 1]

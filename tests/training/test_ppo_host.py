@@ -158,3 +158,22 @@ def test_the_saved_policy_evaluates_as_the_trainer_did(straight):
     assert final["episodes_done"] == 8
     np.testing.assert_allclose(got.returns.mean(), final["return_mean"], rtol=1e-6)
     assert got.length == final["length_mean"]
+
+
+def test_jaxcl_evaluate_runs_a_ppo_run(straight, capsys):
+    # `jaxcl evaluate` on a PPO run: its deterministic policy on the trainer's last evaluation
+    # episode (same reset seed) gives that evaluation's return, beside both baselines.
+    import json
+
+    from jaxcl.cli import main
+    from jaxcl.training import eval_seeds
+
+    out, t, summary = straight
+    (seed,) = eval_seeds(0, 8, 1)
+    assert main(["evaluate", str(out), "--episodes", "1", "--seed", str(seed), "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["learner"] == "ppo" and row["step"] == 8 and row["verified"]
+    assert list(row["policies"]) == ["run", "random", "zero"]
+    got = row["policies"]["run"]
+    np.testing.assert_allclose(got["return_mean"], summary["final_eval"]["return_mean"], rtol=1e-6)
+    assert got["length_mean"] == summary["final_eval"]["length_mean"]
