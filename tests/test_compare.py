@@ -589,9 +589,8 @@ def test_budget_below_the_timeout_walk_is_flagged():
     assert budget_warning({**s, "timeout_steps_to_target": None}) is None  # random / target
 
 
-def test_resume_continues_what_has_a_checkpoint_and_starts_the_rest(tmp_path, monkeypatch):
-    # ComparisonConfig.resume: a group with a checkpoint step resumes, a fresh one starts (no
-    # "no checkpoint to resume from"), so one command picks a many-session table up.
+def _no_scoring(monkeypatch):
+    """Every pool task scores C = 0 without a rollout (the tests below need the configs only)."""
     import jaxcl.compare as cmp
 
     monkeypatch.setattr(
@@ -602,6 +601,14 @@ def test_resume_continues_what_has_a_checkpoint_and_starts_the_rest(tmp_path, mo
             for t in cmp.load_suite(pool).tasks
         ],
     )
+
+
+def test_resume_continues_what_has_a_checkpoint_and_starts_the_rest(tmp_path, monkeypatch):
+    # ComparisonConfig.resume: a group with a checkpoint step resumes, a fresh one starts (no
+    # "no checkpoint to resume from"), so one command picks a many-session table up.
+    import jaxcl.compare as cmp
+
+    _no_scoring(monkeypatch)
     seen = []
 
     def group(configs, group_dir, resume, programs=None):
@@ -729,14 +736,7 @@ def test_jobs_hides_the_bar_of_host_processes_only(tmp_path, monkeypatch):
     # (the table scripts pass --jobs 2 by default: a jax table's log used to stay empty).
     import jaxcl.compare as cmp
 
-    monkeypatch.setattr(
-        cmp,
-        "pool_scores",
-        lambda pool, *a: [
-            {"name": t.name, "n_agents": t.n_agents, "combined": {"mean": 0.0}}
-            for t in cmp.load_suite(pool).tasks
-        ],
-    )
+    _no_scoring(monkeypatch)
     kw = dict(pool="spread-curriculum", protocol=CurriculumProtocol(budget_steps=100), seeds=(0, 1))
     shown = {}
     for backend in ("jax", "pettingzoo"):
