@@ -89,9 +89,21 @@ def strategy_status(out: Path, strategy: str, budget_steps: int) -> str:
     return f"{strategy}: running or stopped, checkpoint at {max(steps)} episodes{where}"
 
 
-def _finished(out: Path, strategy: str) -> dict:
-    """``out/<strategy>/summary.json`` of a finished strategy, or a SystemExit naming it."""
-    path = out / strategy / "summary.json"
+def _strategy_dir(out: Path, strategy: str, reuse: Path | None) -> Path:
+    """Where ``strategy``'s results are: ``out/<strategy>``, or ``reuse/<strategy>`` when
+    ``out`` has no summary of it and ``reuse`` (``--reuse``) does."""
+    here = out / strategy
+    if reuse is not None and not (here / "summary.json").is_file():
+        if (reuse / strategy / "summary.json").is_file():
+            return reuse / strategy
+    return here
+
+
+def _finished(folder: Path, rewrite: bool = True) -> dict:
+    """``folder/summary.json`` of a finished strategy, or a SystemExit naming it; an outdated
+    summary is brought up to date in place only when ``rewrite`` (not one reused from another
+    table's folder)."""
+    path = folder / "summary.json"
     if not path.is_file():
         raise SystemExit(f"--report: {path} does not exist (the strategy has not finished)")
     summary = json.loads(path.read_text())
@@ -104,7 +116,9 @@ def _finished(out: Path, strategy: str) -> dict:
         fresh = resummarize(refresh_threshold_fields(fields, path.parent))
     except ValueError as e:
         raise SystemExit(f"--report: {e}") from None
-    if fresh != summary:  # the summary on disk agrees with the table written from it
+    if fresh != summary and not rewrite:
+        print(f"--report: {path} is older than today's fields (reused as brought up to date here)")
+    elif fresh != summary:  # the summary on disk agrees with the table written from it
         tmp = path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(fresh, indent=2) + "\n")
         tmp.replace(path)
@@ -170,8 +184,18 @@ def main(name, pool, strategies, defaults, doc):
         "complete summary.json under --out (a finished table, or one exported to results/); "
         "a summary written by older code is brought up to date in place",
     )
+    ap.add_argument(
+        "--reuse",
+        type=Path,
+        default=None,
+        help="with --report: a strategy without a summary under --out is read from this folder "
+        "(another table's results with the same protocol, e.g. Table IV reusing Table III's "
+        "committed strategies); nothing there is written",
+    )
     add_sweep_arguments(ap)
     args = ap.parse_args()
+    if args.reuse is not None and not args.report:
+        ap.error("--reuse: goes with --report (it reads finished strategies, trains none)")
     sweep = sweep_options(args)
     protocol = CurriculumProtocol(
         budget_steps=args.budget_steps,
@@ -205,7 +229,9 @@ def main(name, pool, strategies, defaults, doc):
         report_meta = run_metadata(
             strategies=chosen, note="table, paired differences and figures rebuilt, no training"
         )
-        summaries, to_train = [_finished(args.out, s) for s in chosen], []
+        found = {s: _strategy_dir(args.out, s, args.reuse) for s in chosen}
+        summaries = [_finished(d, rewrite=d.parent == args.out) for d in found.values()]
+        to_train = []
     else:
         summaries, to_train = [], chosen
     # Locally one strategy after another; another executor runs every strategy's units at once.
@@ -244,7 +270,7 @@ def main(name, pool, strategies, defaults, doc):
     else:  # a smaller --report must not leave an earlier table's comparison beside it
         (args.out / "paired_random.json").unlink(missing_ok=True)
     (args.out / "table.md").write_text(table)
-    dirs = {s: args.out / s for s in chosen}
+    dirs = {s: _strategy_dir(args.out, s, args.reuse if args.report else None) for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")
     progression_heatmap(dirs, args.out / "progression_heatmap.png")
     time_to_threshold_curves(

@@ -60,6 +60,26 @@ def test_report_sets_every_strategy_against_uniform_sampling(tmp_path, monkeypat
     assert not (out / "paired_random.json").exists()
 
 
+def test_report_reuses_another_tables_strategies_without_writing_there(tmp_path, monkeypatch):
+    # Table IV: the new strategies under --out, the committed ones read from --reuse; the
+    # table and the paired differences are those of one folder holding all of them.
+    whole, out, reused = tmp_path / "whole", tmp_path / "t4", tmp_path / "t3"
+    skip = shutil.ignore_patterns("*.png", "table.md")
+    shutil.copytree(COMMITTED, whole, ignore=skip)
+    shutil.copytree(COMMITTED / "target", out / "target")
+    shutil.copytree(COMMITTED, reused, ignore=shutil.ignore_patterns("*.png", "table.md", "target"))
+    stamp = {p: p.stat().st_mtime_ns for p in reused.rglob("*") if p.is_file()}
+    _report(monkeypatch, whole, "--strategies", "complexity,target")
+    _report(monkeypatch, out, "--strategies", "complexity,target", "--reuse", str(reused))
+    assert (out / "table.md").read_text() == (whole / "table.md").read_text()
+    assert (out / "paired.json").read_text() == (whole / "paired.json").read_text()
+    assert not (out / "complexity").exists() and (out / "learning_curves.png").is_file()
+    assert {p: p.stat().st_mtime_ns for p in reused.rglob("*") if p.is_file()} == stamp
+    with pytest.raises(SystemExit):  # argparse: --reuse only with --report
+        monkeypatch.setattr(sys, "argv", ["table3_spread.py", "--reuse", str(reused)])
+        runpy.run_path(str(EXPERIMENTS / "table3_spread.py"), run_name="__main__")
+
+
 def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):
     out = tmp_path / "t3"
     shutil.copytree(COMMITTED / "complexity", out / "complexity")
