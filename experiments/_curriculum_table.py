@@ -6,6 +6,8 @@ writes <out>/table.md (per strategy, then the paired differences complexity − 
 the same seeds), <out>/paired.json (those differences with their bootstrap CIs),
 <out>/paired_random.json (exploratory: uniform sampling − each strategy, written when `random` and
 a third strategy besides complexity are in the table, and appended to table.md),
+<out>/paired_target.json (Table IV: target-only − each adaptive strategy, `learnability` or
+`progress`, written when one of them and `target` are in the table, and appended to table.md),
 <out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
 per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
@@ -269,6 +271,16 @@ def main(name, pool, strategies, defaults, doc):
         table = table.rstrip("\n") + "\n".join(lines + paired_markdown(vs_random)) + "\n"
     else:  # a smaller --report must not leave an earlier table's comparison beside it
         (args.out / "paired_random.json").unlink(missing_ok=True)
+    # Table IV's second fixed comparison: the adaptive strategies against target-only training.
+    adaptive = [s for s in summaries if s["strategy"] in ("learnability", "progress")]
+    if adaptive and any(s["strategy"] == "target" for s in summaries):
+        vs_target = paired_comparisons(summaries, reference="target")
+        vs_target = [p for p in vs_target if p["strategy"] in ("learnability", "progress")]
+        (args.out / "paired_target.json").write_text(json.dumps(vs_target, indent=2) + "\n")
+        lines = ["", "", "Each adaptive strategy against target-only training."]
+        table = table.rstrip("\n") + "\n".join(lines + paired_markdown(vs_target)) + "\n"
+    else:
+        (args.out / "paired_target.json").unlink(missing_ok=True)
     (args.out / "table.md").write_text(table)
     dirs = {s: _strategy_dir(args.out, s, args.reuse if args.report else None) for s in chosen}
     learning_curves(dirs, args.out / "learning_curves.png")

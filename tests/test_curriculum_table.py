@@ -80,6 +80,31 @@ def test_report_reuses_another_tables_strategies_without_writing_there(tmp_path,
         runpy.run_path(str(EXPERIMENTS / "table3_spread.py"), run_name="__main__")
 
 
+def test_report_sets_the_adaptive_strategies_against_target_only(tmp_path, monkeypatch):
+    # Table IV's second fixed comparison (target − learnability / progress), written only when
+    # an adaptive strategy and target are both in the table. The hard pool's `random` stands in for
+    # `learnability` (a sampled strategy too; only its name matters here).
+    out = tmp_path / "t4"
+    skip = shutil.ignore_patterns("*.png", "table.md")
+    for s in ("complexity", "target"):
+        shutil.copytree(HARD / s, out / s, ignore=skip)
+    shutil.copytree(HARD / "random", out / "learnability", ignore=skip)
+    summary = json.loads((out / "learnability" / "summary.json").read_text())
+    summary["strategy"] = "learnability"
+    (out / "learnability" / "summary.json").write_text(json.dumps(summary))
+    _report(monkeypatch, out, "--strategies", "complexity,target,learnability")
+    vs_target = json.loads((out / "paired_target.json").read_text())
+    assert [(p["reference"], p["strategy"]) for p in vs_target] == [("target", "learnability")]
+    paired = {p["strategy"]: p for p in json.loads((out / "paired.json").read_text())}
+    # target − learnability = (complexity − learnability) − (complexity − target) per seed pair
+    want = paired["learnability"]["gap_closed"]["difference"]
+    want -= paired["target"]["gap_closed"]["difference"]
+    assert want > 0.1 and vs_target[0]["gap_closed"]["difference"] == pytest.approx(want)
+    assert "Each adaptive strategy against target-only training." in (out / "table.md").read_text()
+    _report(monkeypatch, out, "--strategies", "complexity,target")
+    assert not (out / "paired_target.json").exists()
+
+
 def test_report_names_a_strategy_that_has_not_finished(tmp_path, monkeypatch):
     out = tmp_path / "t3"
     shutil.copytree(COMMITTED / "complexity", out / "complexity")
