@@ -18,7 +18,11 @@ jaxcl.validation.equal_n), and the held-out rows of the moonshot follow
 
 Writes ``--out`` (default results/equal_n_difficulty/<suite>/): ``equal_n.json`` (the protocol,
 per-task rows, the predictor table, the held-out block), ``equal_n.md``, ``tasks/<task>.json``
-(each task's learned record) and ``metadata.json``. ``--report`` rewrites them from the tasks
+(each task's learned record), ``tasks/<task>.evals.jsonl.gz`` (its seeds' in-training
+evaluations, which the probe reads) and ``metadata.json``. With ``--resume`` (or ``--report``)
+a task that ``--out/tasks`` holds and ``--work`` does not is restored into ``--work`` first, so
+the suite can be measured a few tasks per session on a machine that loses ``--work`` between
+sessions (commit ``--out`` after each). ``--report`` rewrites them from the tasks
 already measured in ``--work`` without training. Without ``--resume`` a ``--work`` that already
 holds runs is refused (nothing is overwritten). ``--executor ray`` trains each task's seed group
 as one Ray task (jaxcl.sweep); ``--executor print`` is refused (its ``jaxcl validate`` lines have
@@ -26,6 +30,7 @@ no flag for the evaluation grid the probe needs).
 """
 
 import argparse
+import gzip
 import json
 import math
 import signal
@@ -38,6 +43,7 @@ import numpy as np
 from jaxcl.metadata import write_metadata
 from jaxcl.sweep import SweepPartial, add_sweep_arguments, sweep_options
 from jaxcl.tasks import load_suite
+from jaxcl.training.runlog import read_jsonl
 from jaxcl.validation.difficulty import empirical_difficulty
 from jaxcl.validation.equal_n import (
     heldout_within_groups,
@@ -221,6 +227,56 @@ def write_outputs(out, protocol, rows, excluded, table, heldout, seeds):
     (out / "equal_n.md").write_text("\n".join(md) + "\n")
 
 
+def save_measured(tasks_dir: Path, work: Path, tasks, seeds) -> None:
+    """Copies each measured task's ``learned.json`` to ``tasks_dir/<task>.json`` and its seeds'
+    in-training evaluation records (what the probe reads) to ``tasks_dir/<task>.evals.jsonl.gz``
+    (each record with its ``seed``): enough for :func:`restore_measured` to rebuild ``work``."""
+    tasks_dir.mkdir(parents=True, exist_ok=True)
+    for t in tasks:
+        folder = task_dir(work, t.name)
+        if not (folder / "learned.json").is_file():
+            continue
+        (tasks_dir / f"{t.name}.json").write_text((folder / "learned.json").read_text())
+        logs = [(s, folder / f"seed{s}" / "metrics.jsonl") for s in seeds]
+        lines = [
+            json.dumps({**r, "seed": s}) + "\n"
+            for s, log in logs
+            if log.is_file() or log.with_suffix(".jsonl.gz").is_file()  # an excluded task: none
+            for r in read_jsonl(log, types=("eval",))
+        ]
+        _write_gz(tasks_dir / f"{t.name}.evals.jsonl.gz", "".join(lines))
+
+
+def _write_gz(path: Path, text: str) -> None:
+    """``text`` gzipped, with no time stamp in the header (same text, same bytes)."""
+    path.write_bytes(gzip.compress(text.encode("utf-8"), mtime=0))
+
+
+def restore_measured(tasks_dir: Path, work: Path, tasks, seeds) -> list[str]:
+    """Rebuilds in ``work`` each task that ``tasks_dir`` holds as measured (:func:`save_measured`)
+    and ``work`` does not: its ``learned.json`` and each seed's evaluation records as
+    ``seed<s>/metrics.jsonl.gz``, so a ``--resume`` on a machine that lost ``--work`` reads the
+    committed tasks back instead of training them again (``learned_difficulty`` still checks
+    that their settings match). Nothing in ``work`` is overwritten. Returns the restored names."""
+    restored = []
+    for t in tasks:
+        rec, evals = tasks_dir / f"{t.name}.json", tasks_dir / f"{t.name}.evals.jsonl.gz"
+        folder = task_dir(work, t.name)
+        if not (rec.is_file() and evals.is_file()) or (folder / "learned.json").exists():
+            continue
+        records = read_jsonl(evals.with_suffix(""))  # the .jsonl name: read_jsonl takes the .gz
+        for s in seeds:
+            seed_dir = folder / f"seed{s}"
+            seed_dir.mkdir(parents=True, exist_ok=True)
+            mine = [json.dumps(r) + "\n" for r in records if r.get("seed") == s]
+            _write_gz(seed_dir / "metrics.jsonl.gz", "".join(mine))
+        tmp = folder / "learned.json.tmp"
+        tmp.write_text(rec.read_text())
+        tmp.replace(folder / "learned.json")  # last: a cut-off restore leaves no learned.json
+        restored.append(t.name)
+    return restored
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", default="spread-equal-n")
@@ -258,6 +314,12 @@ def main() -> None:
         raise SystemExit(f"{args.work} already holds runs ({len(started)} tasks); pass --resume "
                          "to continue them or use another --work (nothing was overwritten)")  # fmt: skip
     probe_steps, eval_every = probe_grid(tasks, args.budget_steps, args.probe_fraction)
+    out = args.out or RESULTS / Path(args.suite).stem
+    if args.resume or args.report:  # tasks measured in an earlier session whose --work is gone
+        restored = restore_measured(out / "tasks", args.work, tasks, seeds)
+        if restored:
+            print(f"equal-N: {len(restored)} measured tasks restored from {out / 'tasks'} into "
+                  f"{args.work} (not trained again)", file=sys.stderr)  # fmt: skip
     if args.report:
         done = {p.parent.name for p in (args.work / "learned").glob("*/learned.json")}
         tasks = tuple(t for t in tasks if t.name in done)
@@ -283,7 +345,6 @@ def main() -> None:
     rows, excluded = task_rows(tasks, random_recs, assign_recs, learned, args.work, seeds,
                                probe_steps)  # fmt: skip
     table, heldout = analyse(rows, seeds, args.n_boot, 0)
-    out = args.out or RESULTS / Path(args.suite).stem
     protocol = {
         "suite": args.suite, "tasks": [t.name for t in tasks], "budget_steps": args.budget_steps,
         "seeds": list(seeds), "preset": config.preset, "buffer_size": config.buffer_size,
@@ -293,11 +354,7 @@ def main() -> None:
         "moonshot_rho": MOONSHOT_RHO,
     }  # fmt: skip
     write_outputs(out, protocol, rows, excluded, table, heldout, seeds)
-    (out / "tasks").mkdir(exist_ok=True)
-    for t in tasks:
-        rec = task_dir(args.work, t.name) / "learned.json"
-        if rec.is_file():
-            (out / "tasks" / f"{t.name}.json").write_text(rec.read_text())
+    save_measured(out / "tasks", args.work, tasks, seeds)
     write_metadata(out / "metadata.json", experiment="equal_n_difficulty", **protocol,
                    smoke=bool(args.smoke), report_only=bool(args.report),
                    train_wall_s=float(sum(r.get("train_wall_s", 0.0) for r in learned)),

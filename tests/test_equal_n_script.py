@@ -31,9 +31,27 @@ def test_smoke_writes_the_table_and_resumes(tmp_path, monkeypatch):
         assert len(t["gap_closed_per_seed"]) == 1
     assert [r["predictor"] for r in res["predictors"]][:2] == ["agent count N", "landmarks M"]
     assert (out / "equal_n.md").read_text().startswith("# Learned difficulty at equal N")
-    assert {p.name for p in (out / "tasks").iterdir()} == {f"{n}.json" for n in names}
+    saved = {f"{n}.json" for n in names} | {f"{n}.evals.jsonl.gz" for n in names}
+    assert {p.name for p in (out / "tasks").iterdir()} == saved
     with pytest.raises(SystemExit, match="pass --resume"):
         _run(monkeypatch, "--smoke", "--work", work, "--out", out)
     before = {p: p.stat().st_mtime_ns for p in work.rglob("learned.json")}
     _run(monkeypatch, "--smoke", "--work", work, "--out", out, "--resume")
     assert {p: p.stat().st_mtime_ns for p in work.rglob("learned.json")} == before
+    # A machine that lost --work: --resume restores the measured tasks from --out/tasks and
+    # trains nothing; the table is the same to the last digit.
+    import shutil
+
+    import jaxcl.validation.learned as learned
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a restored task was trained again")
+
+    table = (out / "equal_n.json").read_text()
+    saved_bytes = {p.name: p.read_bytes() for p in (out / "tasks").iterdir()}
+    shutil.rmtree(work)
+    monkeypatch.setattr(learned, "_train", no_training)
+    _run(monkeypatch, "--smoke", "--work", work, "--out", out, "--resume")
+    assert json.loads((out / "equal_n.json").read_text()) == json.loads(table)
+    assert {p.name: p.read_bytes() for p in (out / "tasks").iterdir()} == saved_bytes
+    assert len(list(work.rglob("learned.json"))) == 2
