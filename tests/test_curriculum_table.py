@@ -150,3 +150,24 @@ def test_status_says_where_each_strategy_stands(tmp_path, monkeypatch, capsys):
     assert lines[3] == "parameter: running or stopped, checkpoint at 300 episodes"
     assert lines[4] == "reverse: started, no checkpoint yet, 25 env steps logged"
     assert not (out / "random").exists()  # --status creates nothing
+
+
+def test_sharing_curriculum_pairs_a_run_with_the_committed_per_slot_rows(tmp_path, monkeypatch):
+    # experiments/sharing_curriculum.py: the committed per-slot complexity row standing in for a
+    # shared run gives shared - complexity = 0 on every pair and shared - target = the committed
+    # complexity - target of Table III.
+    strong = EXPERIMENTS / "results" / "table3_spread_strong"
+    run, out = tmp_path / "run", tmp_path / "out"
+    run.mkdir()
+    shutil.copy(strong / "complexity" / "summary.json", run / "summary.json")
+    monkeypatch.setattr(
+        sys, "argv", ["sharing_curriculum.py", "--run", str(run), "--out", str(out)]
+    )
+    runpy.run_path(str(EXPERIMENTS / "sharing_curriculum.py"), run_name="__main__")
+    res = json.loads((out / "paired.json").read_text())
+    by = {p["strategy"]: p for p in res["paired"]}
+    assert by["complexity"]["gap_closed"]["difference"] == 0.0
+    committed = {p["strategy"]: p for p in json.loads((strong / "paired.json").read_text())}
+    got = by["target"]["gap_closed"]["difference"]
+    assert got == pytest.approx(committed["target"]["gap_closed"]["difference"])
+    assert set(res["per_seed"]) == {"complexity-shared", "complexity", "target"}
