@@ -94,7 +94,7 @@ from jaxcl.training.host_jit import (
 )
 from jaxcl.training.host_rounds import EnvRounds
 from jaxcl.training.lifecycle import RunGroup, setup_or_release
-from jaxcl.training.progress import Progress
+from jaxcl.training.progress import run_progress
 
 #: The host loop's phase timers (seconds per segment, in ``summary["timers_s"]``).
 TIMERS = ("env", "act", "buffer", "update", "eval", "checkpoint")
@@ -340,16 +340,9 @@ class Trainer:
             TrainingDiverged: a non-finite loss/gradient (no checkpoint is written after it).
         """
         cfg, group = self.config, self.run_group
-        by_episode = cfg.episodes is not None
         stopped = None
         with group.running() as signals:
-            bar = Progress(
-                cfg.episodes if by_episode else cfg.env_steps,
-                self.episode if by_episode else self.env_steps,
-                f"{cfg.target_task} (host loop)",
-                cfg.progress,
-                unit="ep" if by_episode else "step",
-            )
+            bar = run_progress(cfg, self.episode, self.env_steps, "host loop")
             try:
                 while not self._done():
                     task_name = self.scheduler.current_task()

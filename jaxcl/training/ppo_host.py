@@ -64,7 +64,7 @@ from jaxcl.training.episodes import (
 )
 from jaxcl.training.host_jit import prefer_inline_dispatch
 from jaxcl.training.lifecycle import RunGroup, setup_or_release
-from jaxcl.training.progress import Progress
+from jaxcl.training.progress import run_progress
 
 #: The PPO loop's phase timers (seconds per segment, in ``summary["timers_s"]``).
 TIMERS = ("env", "act", "gae", "update", "eval", "checkpoint")
@@ -339,16 +339,9 @@ class PPOTrainer:
         """Trains until the budget is spent or a signal stops it (see the module docstring);
         call once. Returns the summary (:data:`~jaxcl.training.records.SUMMARY_FIELDS`)."""
         cfg, group = self.config, self.run_group
-        by_episode = cfg.episodes is not None
         stopped = None
         with group.running() as signals:
-            bar = Progress(
-                cfg.episodes if by_episode else cfg.env_steps,
-                self.episode if by_episode else self.env_steps,
-                f"{cfg.target_task} (PPO host loop)",
-                cfg.progress,
-                unit="ep" if by_episode else "step",
-            )
+            bar = run_progress(cfg, self.episode, self.env_steps, "PPO host loop")
             try:
                 while not self._done():
                     task_name = self.scheduler.current_task()

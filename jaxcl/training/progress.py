@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 
 class Progress:
@@ -84,3 +84,18 @@ class Progress:
 
 
 __all__ = ["Progress"]
+
+
+def run_progress(config: Any, episode: int, env_steps: int, label: str) -> Progress:
+    """The progress of one host-loop run: its budget in episodes when ``config.episodes`` is
+    set (the run stops at the first budget reached), else in env steps; ``episode`` and
+    ``env_steps`` are what a resumed run has done already; ``label``, e.g. ``"PPO host loop"``,
+    follows the target task's name."""
+    by_episode = config.episodes is not None
+    return Progress(
+        config.episodes if by_episode else config.env_steps,
+        episode if by_episode else env_steps,
+        f"{config.target_task} ({label})",
+        config.progress,
+        unit="ep" if by_episode else "step",
+    )
