@@ -82,7 +82,7 @@ class ComparisonConfig:
     maddpg: tuple[tuple[str, Any], ...] = ()
     """MADDPGConfig overrides, identical for every strategy."""
     learner: str = TrainConfig.learner
-    """``maddpg`` or ``ppo`` (:attr:`TrainConfig.learner`; PPO: strategy ``target`` only)."""
+    """``maddpg`` or ``ppo`` (:attr:`TrainConfig.learner`)."""
     jobs: int = 1
     """Seeds trained in parallel processes."""
     resume: bool = False

@@ -283,44 +283,71 @@ class CurriculumScheduler:
         Raises:
             ValueError: when ``task_name`` is not the current task.
         """
+        return self.record_round(task_name, (success,))
+
+    def record_round(self, task_name: str, successes: Sequence[bool]) -> list[Event]:
+        """Records a round of episodes that all ran on ``task_name`` (a loop that runs ``E``
+        episodes at once on the task :meth:`current_task` gave at the round's start), in
+        episode order. One episode is :meth:`record`, exactly.
+
+        Every outcome joins ``task_name``'s counts and window. An ordered strategy checks its
+        advance rule after each and advances at most once per round: the round's later episodes
+        ran on the old task, so they are counted there (its window then no longer matters). A
+        sampled strategy draws the next task once, after the whole round (one draw per round
+        instead of one per episode; the same probabilities, read from the updated windows).
+
+        Args:
+            task_name: the task every episode of the round ran on; must equal
+                :meth:`current_task`.
+            successes: each episode's success, in episode order; non-empty.
+
+        Returns:
+            The advance events of the round: empty or one :class:`Event`.
+
+        Raises:
+            ValueError: when ``task_name`` is not the current task or ``successes`` is empty.
+        """
         current = self.current_task()
         if task_name != current:
             raise ValueError(
                 f"task_name: recorded an episode on {task_name!r} but the current task is "
                 f"{current!r}; run the task current_task() returns"
             )
-        success = bool(success)
-        episode = self._total
-        self._total += 1
-        self._episodes[current] += 1
-        self._successes[current] += int(success)
-        self._windows[current].append(success)
-
+        if len(successes) == 0:
+            raise ValueError("successes: a round records at least one episode, got none")
+        events: list[Event] = []
+        cfg = self._config
+        for success in successes:
+            success = bool(success)
+            episode = self._total
+            self._total += 1
+            self._episodes[current] += 1
+            self._successes[current] += int(success)
+            self._windows[current].append(success)
+            if self.samples_pool or self.on_last_task or events:
+                continue
+            window = self._windows[current]
+            rate = self.success_rate(current)
+            if len(window) == cfg.window and rate is not None and rate > cfg.threshold:
+                reason = "threshold"
+            elif self._episodes[current] >= cfg.timeout:
+                reason = "timeout"
+            else:
+                continue
+            self._index += 1
+            events.append(
+                Event(
+                    reason=reason,
+                    from_task=current,
+                    to_task=self.current_task(),
+                    episode=episode,
+                    task_episodes=self._episodes[current],
+                    success_rate=rate,
+                )
+            )
         if self.samples_pool:
             self._index = self._sample()
-            return []
-        if self.on_last_task:
-            return []
-        cfg = self._config
-        window = self._windows[current]
-        rate = self.success_rate(current)
-        if len(window) == cfg.window and rate is not None and rate > cfg.threshold:
-            reason = "threshold"
-        elif self._episodes[current] >= cfg.timeout:
-            reason = "timeout"
-        else:
-            return []
-        self._index += 1
-        return [
-            Event(
-                reason=reason,
-                from_task=current,
-                to_task=self.current_task(),
-                episode=episode,
-                task_episodes=self._episodes[current],
-                success_rate=rate,
-            )
-        ]
+        return events
 
     def _sample(self) -> int:
         """The next task's index: ``random`` uniform (``rng.integers``, as before the adaptive

@@ -144,7 +144,8 @@ class TrainConfig:
     """``maddpg`` (the preset and ``maddpg`` overrides) or ``ppo``: PPO with one network shared
     by every agent (:mod:`jaxcl.ppo`, its settings from :class:`~jaxcl.ppo.PPOConfig` and the
     ``ppo`` overrides), trained by the host loop of :mod:`jaxcl.training.ppo_host` whatever
-    ``backend`` says; strategy ``target`` only."""
+    ``backend`` says; every strategy (the scheduler is read once per round of ``n_envs``
+    episodes)."""
     ppo: tuple[tuple[str, Any], ...] = ()
     """PPOConfig overrides as ``(field, value)`` pairs (a dict is accepted and sorted); only
     with ``learner="ppo"``."""
@@ -229,11 +230,6 @@ class TrainConfig:
         if bad:
             raise ValueError(
                 f"ppo: unknown or derived PPOConfig fields {bad}; valid: {sorted(valid)}"
-            )
-        if self.strategy != "target":
-            raise ValueError(
-                "learner: 'ppo' trains one task (strategy 'target'), got strategy "
-                f"{self.strategy!r}"
             )
         if self.num_envs != 1:
             raise ValueError("num_envs: the PPO learner's envs are its n_envs setting (ppo.n_envs)")

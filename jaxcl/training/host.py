@@ -93,7 +93,7 @@ from jaxcl.training.host_jit import (
     update_result,
 )
 from jaxcl.training.host_rounds import EnvRounds
-from jaxcl.training.lifecycle import RunGroup, setup_or_release
+from jaxcl.training.lifecycle import RunGroup, evaluate_pool, setup_or_release
 from jaxcl.training.progress import run_progress
 
 #: The host loop's phase timers (seconds per segment, in ``summary["timers_s"]``).
@@ -315,14 +315,8 @@ class Trainer:
 
     def _evaluate_all(self) -> None:
         t = time.perf_counter()
-        names = [self.config.target_task]
-        if self.config.eval_pool:
-            names += [n for n in self.config.tasks if n != self.config.target_task]
-        for name in names:
-            rec = self.evaluate(name)
-            self.log.write(rec)
-            if rec["target"]:
-                self.last_eval, self.last_eval_at = rec, self.episode
+        self.last_eval = evaluate_pool(self.config, self.evaluate, self.log)
+        self.last_eval_at = self.episode
         self.timers["eval"] += time.perf_counter() - t
 
     def save(self) -> None:

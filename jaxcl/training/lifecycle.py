@@ -367,3 +367,22 @@ def setup_or_release(group: RunGroup, setup: Callable[[], None]) -> None:
 
 
 __all__ = ["CHECKPOINT_VERSION", "RunGroup", "setup_or_release"]
+
+
+def evaluate_pool(
+    config: TrainConfig, evaluate: Callable[[str], dict[str, Any]], log: RunLog
+) -> dict[str, Any]:
+    """The host loops' evaluation point: ``evaluate`` the target, then (``config.eval_pool``)
+    every other pool task in pool order, writing each ``eval`` record to ``log``.
+
+    Returns:
+        The target's record (the run's ``last_eval``).
+    """
+    target = config.target_task
+    names = [target] + ([n for n in config.tasks if n != target] if config.eval_pool else [])
+    first = None
+    for name in names:
+        rec = evaluate(name)
+        log.write(rec)
+        first = rec if first is None else first
+    return first

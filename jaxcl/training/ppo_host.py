@@ -7,31 +7,44 @@ one sample (as the PettingZoo/SB3 MultiWalker tutorial, which vectorises the wal
 of minibatches of 1 024, γ 0.999, λ 0.95, clip 0.2, entropy 0.001, Adam 3e-4, 256-256 tanh).
 
 **Rounds of whole episodes.** A round runs the next ``E = n_envs`` training episodes at once
-(env ``j`` reset with ``episode_seed(seed, e + j)``) until every one has ended; each tick acts
-for the envs still running in one dispatch (key ``fold_in(act_key, env steps so far)``). After a
-round its samples get their GAE advantages (:func:`~jaxcl.ppo.gae.compute_gae`; an episode cut
-by the time limit bootstraps ``γ·V`` of its final observation, one that ended by a fall does
-not) and join the rollout; once the rollout holds ``rollout_size = n_steps · E · N`` samples or
-more, one update runs on it (a fixed capacity, padded with invalid samples that cost nothing,
-:func:`~jaxcl.ppo.update.epoch_order`) and the rollout starts again empty. **What differs from
-SB3:** SB3 cuts the rollout at exactly ``n_steps`` per env mid-episode and bootstraps there;
-here every episode ends inside one rollout, so a rollout is ``rollout_size`` samples plus at
-most one round's overshoot (``≤ E · max_cycles · N``), and no value is bootstrapped at a
-rollout boundary.
+(env ``j`` reset with ``episode_seed(seed, e + j)``), all on the task the curriculum scheduler
+holds when the round starts, until every one has ended; each tick acts for the envs still
+running in one dispatch (key ``fold_in(act_key, env steps so far)``). After a round its samples
+get their GAE advantages (:func:`~jaxcl.ppo.gae.compute_gae`; an episode cut by the time limit
+bootstraps ``γ·V`` of its final observation, one that ended by a fall does not) and join the
+rollout; once the rollout holds ``n_steps · E`` env steps or more (SB3's ``n_steps`` per env,
+whatever the task's agent count), one update runs on its valid samples (a fixed capacity of
+``rollout_size = n_steps · E · N`` slot-samples plus one round's overshoot, padded with invalid
+samples that cost nothing, :func:`~jaxcl.ppo.update.epoch_order`) and the rollout starts again
+empty. **What differs from SB3:** SB3 cuts the rollout at exactly ``n_steps`` per env
+mid-episode and bootstraps there; here every episode ends inside one rollout, so a rollout is
+``n_steps · E`` env steps plus at most one round's overshoot (``≤ E · max_cycles``), and no
+value is bootstrapped at a rollout boundary.
+
+**Curricula.** Every strategy of :mod:`jaxcl.curriculum` runs: the scheduler is asked for a task
+once per round and its ``E`` outcomes are recorded in episode order with
+:meth:`~jaxcl.curriculum.CurriculumScheduler.record_round` (an ordered strategy advances at most
+once per round, between rounds; a sampled one draws once per round of ``E`` episodes, not once
+per episode). Each task of the pool has its own ``E`` envs (built on first use); the tasks'
+slots are padded to the pool's ``n_max`` with masks, so one network trains on every walker count
+(padded slots are invalid samples).
 
 **Checkpoints, evaluations, the budget and signals** fall between rounds (every env at an
 episode boundary): a checkpoint holds the learner, its keys, the rollout collected so far (a few
 MB) and the counters, so ``2R`` rounds straight and ``R`` + resume + ``R`` give the same
 records and learner (tested). Evaluations run the deterministic policy (the clipped mean) on
-the target with the seeds of :func:`~jaxcl.training.episodes.eval_seeds`, as the MADDPG loop.
+the target with the seeds of :func:`~jaxcl.training.episodes.eval_seeds`, as the MADDPG loop,
+and with ``eval_pool`` (every curriculum run of ``jaxcl curriculum``) on every other pool task
+after it (:func:`~jaxcl.training.lifecycle.evaluate_pool`).
 
 **Records** (:mod:`jaxcl.training.records`): after a round its ``episode`` records (``noise_std``
 = the policy's mean std, in action units, when the round started), then one ``ppo_update``
-record per update that ran in the round. Strategy ``target`` only (a curriculum may switch task
-between two episodes of a round); ``n_max`` slots with masks as every learner.
+record per update that ran in the round, then the round's ``advance`` record if the curriculum
+advanced (after the episode that caused it).
 
 Shape legend: ``E`` envs, ``N`` agent slots, ``O`` slot obs, ``A`` actions, ``T`` the task's
-``max_cycles``, ``C`` the rollout's capacity in samples.
+``max_cycles`` (the longest of the pool for the capacity), ``C`` the rollout's capacity in
+samples.
 """
 
 from __future__ import annotations
@@ -63,7 +76,7 @@ from jaxcl.training.episodes import (
     summarize_episodes,
 )
 from jaxcl.training.host_jit import prefer_inline_dispatch
-from jaxcl.training.lifecycle import RunGroup, setup_or_release
+from jaxcl.training.lifecycle import RunGroup, evaluate_pool, setup_or_release
 from jaxcl.training.progress import run_progress
 
 #: The PPO loop's phase timers (seconds per segment, in ``summary["timers_s"]``).
@@ -102,12 +115,11 @@ class PPOTrainer:
         self.value = jax.jit(self.nets.value)
         self.greedy = jax.jit(self.nets.act_deterministic)
         self.gae = jax.jit(functools.partial(compute_gae, gamma=p.gamma, gae_lambda=p.gae_lambda))
-        task = self.spec.tasks[self.config.target_task]
-        self.max_len = int(task.max_cycles)
+        self.max_len = max(int(t.max_cycles) for t in self.spec.tasks.values())
         m = p.minibatch_size
         most = p.rollout_size + p.n_envs * self.max_len * p.n_agents  # one round's overshoot
         self.capacity = -(-most // m) * m
-        self._envs: list[Any] = []
+        self._envs: dict[str, list[Any]] = {}
         self._fresh_state()
         if resume:
             self._restore()
@@ -126,7 +138,7 @@ class PPOTrainer:
             "actions": np.zeros((c, p.act_dim), np.float32),
             **{k: np.zeros(c, np.float32) for k in ROLLOUT_FIELDS[2:]},
         }
-        self.fill = 0
+        self.fill = self.rollout_steps = 0
         self.scheduler = CurriculumScheduler.from_pool(
             self.spec.pool, cfg.strategy, cfg.target, cfg.scheduler
         )
@@ -144,6 +156,7 @@ class PPOTrainer:
             env_steps=self.env_steps,
             updates=self.updates,
             rollout_fill=self.fill,
+            rollout_steps=self.rollout_steps,
             scheduler=self.scheduler.state_dict(),
             last_eval=self.last_eval,
             last_eval_at=self.last_eval_at,
@@ -156,17 +169,21 @@ class PPOTrainer:
         self.keys = keys_from_data(r.learner["keys"])
         self.rollout = {k: np.array(r.buffer[k]) for k in ROLLOUT_FIELDS}
         self.fill = int(meta["rollout_fill"])
+        # Saved before curricula (one task, every slot valid): the fill was steps · n_agents.
+        self.rollout_steps = int(meta.get("rollout_steps", self.fill // self.pcfg.n_agents))
         self.scheduler = CurriculumScheduler.from_state_dict(meta["scheduler"])
         self.episode, self.env_steps = int(meta["episode"]), int(meta["env_steps"])
         self.updates = int(meta["updates"])
         self.last_eval, self.last_eval_at = meta.get("last_eval"), meta.get("last_eval_at")
 
-    def envs(self) -> list[Any]:
-        """The ``E`` envs of the target task (built on first use; env 0 also evaluates)."""
-        if not self._envs:
-            task = self.spec.tasks[self.config.target_task]
-            self._envs = [make_env(task) for _ in range(self.pcfg.n_envs)]
-        return self._envs
+    def envs(self, task_name: str | None = None) -> list[Any]:
+        """The ``E`` envs of ``task_name`` (default the target; built on first use; env 0 of
+        the target also evaluates)."""
+        name = self.config.target_task if task_name is None else task_name
+        if name not in self._envs:
+            task = self.spec.tasks[name]
+            self._envs[name] = [make_env(task) for _ in range(self.pcfg.n_envs)]
+        return self._envs[name]
 
     # -------------------------------------------------------------------------------- loop
 
@@ -185,10 +202,10 @@ class PPOTrainer:
         """
         task_name = self.scheduler.current_task()
         task = self.spec.tasks[task_name]
-        envs, p, timers = self.envs(), self.pcfg, self.timers
+        envs, p, timers = self.envs(task_name), self.pcfg, self.timers
         n_max, l_max = self.spec.n_max, self.spec.l_max
         agents = envs[0].possible_agents
-        e_n, t_max = len(envs), self.max_len
+        e_n, t_max = len(envs), int(task.max_cycles)
         shape = (t_max, e_n, n_max)
         obs_t = np.zeros((*shape, p.obs_dim), np.float32)  # [T, E, N, O]
         act_t = np.zeros((*shape, p.act_dim), np.float32)
@@ -230,6 +247,7 @@ class PPOTrainer:
                     term_t[t, j, i] = bool(terms.get(a, False))
                     trunc_t[t, j, i] = bool(truncs.get(a, False))
                 self.env_steps += 1
+                self.rollout_steps += 1
                 length[j] += 1
                 next_obs, next_mask = slot_obs(task, env, stack_obs(env, raw), n_max, l_max)
                 if not env.agents:
@@ -270,7 +288,7 @@ class PPOTrainer:
                 }
             )
         upd_recs = []
-        if self.fill >= p.rollout_size:  # after the round's episodes: their records say so
+        if self.rollout_steps >= p.n_steps * e_n:  # after the round's episodes: records say so
             upd_recs.append(self._update(self.episode + e_n - 1))
         return recs, upd_recs
 
@@ -299,15 +317,15 @@ class PPOTrainer:
         )  # fmt: skip
         if int(m.nonfinite_steps):
             self.bad_update = self.updates - 1
-        self.fill = 0
+        self.fill = self.rollout_steps = 0
         self.timers["update"] += time.perf_counter() - t
         return rec
 
-    def evaluate(self) -> dict[str, Any]:
-        """Deterministic-policy evaluation on the target with the seeds of eval index
-        ``self.episode``; returns the ``eval`` record."""
-        name = self.config.target_task
-        task, env = self.spec.tasks[name], self.envs()[0]
+    def evaluate(self, task_name: str | None = None) -> dict[str, Any]:
+        """Deterministic-policy evaluation on ``task_name`` (default: the target) with the seeds
+        of eval index ``self.episode``; returns the ``eval`` record."""
+        name = self.config.target_task if task_name is None else task_name
+        task, env = self.spec.tasks[name], self.envs(name)[0]
         n_max, l_max = self.spec.n_max, self.spec.l_max
         params, n = self.state.params, task.n_agents
 
@@ -320,15 +338,14 @@ class PPOTrainer:
             episodes_done=self.episode,
             env_steps=self.env_steps,
             task=name,
-            target=True,
+            target=name == self.config.target_task,
             stats=summarize_episodes([run_episode(env, policy, s) for s in seeds]),
         )
 
     def _evaluate(self) -> None:
         t = time.perf_counter()
-        rec = self.evaluate()
-        self.log.write(rec)
-        self.last_eval, self.last_eval_at = rec, self.episode
+        self.last_eval = evaluate_pool(self.config, self.evaluate, self.log)
+        self.last_eval_at = self.episode
         self.timers["eval"] += time.perf_counter() - t
 
     def save(self) -> None:
@@ -347,11 +364,17 @@ class PPOTrainer:
                     task_name = self.scheduler.current_task()
                     recs, upds = self.run_round()
                     before = self.episode
+                    events = self.scheduler.record_round(task_name, [r["success"] for r in recs])
                     for rec in recs:
-                        self.scheduler.record(task_name, rec["success"])
                         self.episode += 1
                         wall_s = group.wall_s + group.segment_s()
                         self.log.write(records.episode(**rec, wall_s=wall_s))
+                        for ev in events:  # after the episode that caused it
+                            if ev.episode == rec["episode"]:
+                                adv = records.advance(
+                                    env_steps=rec["env_steps"], event=ev._asdict()
+                                )
+                                self.log.write(adv)
                     for upd in upds:
                         self.log.write(upd)
                     if self.bad_update is not None:  # a NaN/inf loss or gradient: stop, as MADDPG
@@ -368,9 +391,10 @@ class PPOTrainer:
                 self.save()
             finally:
                 bar.close()
-                for env in self._envs:
-                    env.close()
-                self._envs = []
+                for envs in self._envs.values():
+                    for env in envs:
+                        env.close()
+                self._envs = {}
         return self.summary(stopped)
 
     def summary(self, stopped: str | None = None) -> dict[str, Any]:

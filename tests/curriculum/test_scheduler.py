@@ -312,3 +312,67 @@ def test_telemetry():
         "window_fill": 0,
     }
     assert list(tel["tasks"]) == ["a", "b", "c"]
+
+
+# ----------------------------------------------------------------------------- rounds
+
+
+@pytest.mark.parametrize("strategy", STRATEGY_NAMES)
+def test_a_round_of_one_is_record(strategy):
+    a = CurriculumScheduler.from_pool(POOL, strategy, config=CFG)
+    b = CurriculumScheduler.from_pool(POOL, strategy, config=CFG)
+    rng = np.random.default_rng(3)
+    for success in rng.random(60) < 0.5:
+        ta, tb = a.current_task(), b.current_task()
+        assert ta == tb
+        assert a.record(ta, bool(success)) == b.record_round(tb, [bool(success)])
+    assert a.state_dict() == b.state_dict()
+
+
+def test_an_ordered_round_advances_once_and_counts_the_rest_on_its_task():
+    s = CurriculumScheduler.from_pool(POOL, "complexity", config=CFG)  # window 4, timeout 9
+    first, second = s.order[:2]
+    # The window is full and at 4/4 > 0.6 on the round's fourth episode: one advance there;
+    # the round's last two episodes ran on `first` and are counted on it.
+    events = s.record_round(first, [T, T, T, T, F, T])
+    assert events == [Event("threshold", first, second, 3, 4, 1.0)]
+    assert s.current_task() == second and s.episodes(first) == 6 and s.total_episodes == 6
+    assert s.episodes(second) == 0
+    # The timeout counts the round's episodes one by one as well: 9 on `second` fires at the 9th.
+    (ev,) = s.record_round(second, [F] * 12)
+    assert (ev.reason, ev.episode, ev.task_episodes) == ("timeout", 6 + 8, 9)
+    assert s.episodes(second) == 12 and s.index == 2
+
+
+@pytest.mark.parametrize("strategy", ["random", "learnability", "progress"])
+def test_a_sampled_round_draws_once_from_the_windows_after_it(strategy):
+    # Reference: the scheduler's generator is drawn once at the start and once per round,
+    # uniformly (random) or inverted through the probabilities of the windows after the round.
+    s = CurriculumScheduler.from_pool(POOL, strategy, config=CFG)
+    ref = np.random.default_rng(CFG.seed)
+    k = len(s.order)
+
+    def draw(p):
+        if strategy == "random":
+            return int(ref.integers(k))
+        cdf = np.cumsum(p)
+        return min(int(np.searchsorted(cdf, ref.random() * cdf[-1], side="right")), k - 1)
+
+    assert s.index == draw(np.full(k, 1 / k))
+    outcomes = np.random.default_rng(5).random((25, 4)) < 0.4
+    for row in outcomes:
+        task = s.current_task()
+        before = s.episodes(task)
+        assert s.record_round(task, [bool(x) for x in row]) == []
+        assert s.episodes(task) == before + 4
+        assert s.index == draw(s.probabilities())
+    assert s.total_episodes == outcomes.size
+    assert s.state_dict()["rng"] == ref.bit_generator.state
+
+
+def test_record_round_refusals():
+    s = CurriculumScheduler.from_pool(POOL, "complexity", config=CFG)
+    with pytest.raises(ValueError, match="successes: a round records at least one episode"):
+        s.record_round(s.current_task(), [])
+    with pytest.raises(ValueError, match="task_name: recorded an episode on 't'"):
+        s.record_round("t", [T])

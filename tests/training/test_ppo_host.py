@@ -1,11 +1,13 @@
 """The PPO host loop (learner="ppo"): records, sample accounting, truncation bootstrap, exact
-resume, config refusals — on the real PettingZoo MultiWalker (tiny-mw2: two walkers, 10-step
-episodes, so most episodes end by the time limit)."""
+resume, config refusals, curricula over walker counts — on the real PettingZoo MultiWalker
+(tiny-mw2: two walkers, 10-step episodes, so most episodes end by the time limit; tiny-mw3: three
+walkers, 12 steps)."""
 
 import jax
 import numpy as np
 import pytest
 
+from jaxcl.curriculum import CurriculumScheduler, SchedulerConfig
 from jaxcl.training import TrainConfig, read_jsonl, train
 from jaxcl.training.ppo_host import PPOTrainer
 
@@ -42,25 +44,36 @@ def _records(path):
     ]
 
 
+def _trained(tmp_path_factory, name, **kw):
+    """A finished run: ``(out, trainer, summary)``."""
+    out = tmp_path_factory.mktemp(name) / "run"
+    t = PPOTrainer(_config(out, **kw))
+    return out, t, t.run()
+
+
+def _log(out):
+    """``(every record, episode records, ppo_update records)`` of a run."""
+    recs = read_jsonl(out / "metrics.jsonl")
+    kind = lambda k: [r for r in recs if r["type"] == k]  # noqa: E731
+    return recs, kind("episode"), kind("ppo_update")
+
+
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ppo") / "run"
-    t = PPOTrainer(_config(out))
-    summary = t.run()
-    return out, t, summary
+    return _trained(tmp_path_factory, "ppo")
 
 
 def test_records_and_sample_accounting(straight):
     out, t, summary = straight
-    recs = read_jsonl(out / "metrics.jsonl")
-    eps = [r for r in recs if r["type"] == "episode"]
-    ups = [r for r in recs if r["type"] == "ppo_update"]
+    recs, eps, ups = _log(out)
     assert [r["episode"] for r in eps] == list(range(8))
     assert summary["episodes"] == 8 and summary["env_steps"] == sum(r["length"] for r in eps)
     # Every walker's step is one sample: those updated on plus the rollout still collecting.
     n_walkers = 2
     assert sum(u["n_valid"] for u in ups) + t.fill == n_walkers * summary["env_steps"]
     assert ups and all(u["n_valid"] >= t.pcfg.rollout_size for u in ups)
+    # An update runs once the rollout holds n_steps · E env steps: replay the episode lengths.
+    assert [u["env_steps"] for u in ups] == _update_steps(eps, t.pcfg.n_steps * t.pcfg.n_envs)
     assert summary["updates"] == len(ups) == int(t.state.step)
     assert all(u["nonfinite_steps"] == 0 for u in ups)
     # An update follows the last episode of the round that filled the rollout.
@@ -118,8 +131,6 @@ def a_fill_at(out, episodes):
 def test_config_refusals(tmp_path):
     with pytest.raises(ValueError, match="learner: expected one of"):
         _config(tmp_path, learner="sac")
-    with pytest.raises(ValueError, match="strategy 'target'"):
-        _config(tmp_path, tasks=("tiny-mw2", "tiny-mw2b"), strategy="random")
     with pytest.raises(ValueError, match=r"ppo: unknown or derived PPOConfig fields \['obs_dim'\]"):
         _config(tmp_path, ppo={"obs_dim": 3})
     with pytest.raises(ValueError, match="need learner 'ppo'"):
@@ -177,3 +188,93 @@ def test_jaxcl_evaluate_runs_a_ppo_run(straight, capsys):
     got = row["policies"]["run"]
     np.testing.assert_allclose(got["return_mean"], summary["final_eval"]["return_mean"], rtol=1e-6)
     assert got["length_mean"] == summary["final_eval"]["length_mean"]
+
+
+def _update_steps(eps, every):
+    """The env-step counters at which updates run: after each round (``E = 2`` episodes) whose
+    end brings the rollout to ``every`` env steps or more."""
+    out, steps, in_rollout = [], 0, 0
+    for i in range(0, len(eps), 2):
+        for r in eps[i : i + 2]:
+            steps += r["length"]
+            in_rollout += r["length"]
+        if in_rollout >= every:
+            out.append(steps)
+            in_rollout = 0
+    return out
+
+
+CURRICULUM = dict(
+    tasks=("tiny-mw2", "tiny-mw3"),
+    strategy="parameter",
+    scheduler=SchedulerConfig(window=2, timeout=4, threshold=0.6, seed=0),
+    ppo={**TINY_PPO, "n_steps": 16},  # an update per ≈ two rounds: resumes cut a rollout
+    eval_every=2,  # the resumed run's cut (6) is an evaluation of the straight one
+    eval_pool=True,  # as jaxcl curriculum
+)
+
+
+@pytest.fixture(scope="module")
+def curriculum(tmp_path_factory):
+    return _trained(tmp_path_factory, "ppo_curriculum", **CURRICULUM)
+
+
+def test_a_curriculum_over_walker_counts(curriculum):
+    # parameter order, timeout 4: two rounds of two episodes on the 2-walker task, then the
+    # 3-walker target; one network on 3 padded slots throughout.
+    out, t, summary = curriculum
+    recs, eps, ups = _log(out)
+    assert t.spec.n_max == 3 and t.capacity >= t.pcfg.rollout_size + 2 * 12 * 3
+    assert [r["task"] for r in eps] == ["tiny-mw2"] * 4 + ["tiny-mw3"] * 4
+    assert all(len(r["returns"]) == (2 if r["task"] == "tiny-mw2" else 3) for r in eps)
+    assert max(r["length"] for r in eps if r["task"] == "tiny-mw3") <= 12
+    # The advance record follows the episode that caused it.
+    kinds = [(r["type"], r.get("episode")) for r in recs if r["type"] in ("episode", "advance")]
+    (adv,) = [r for r in recs if r["type"] == "advance"]
+    assert (adv["reason"], adv["from_task"], adv["to_task"]) == ("timeout", "tiny-mw2", "tiny-mw3")
+    assert kinds[kinds.index(("advance", 3)) - 1] == ("episode", 3)
+    # Each living walker's step is one sample, a padded slot none.
+    samples = sum(len(r["returns"]) * r["length"] for r in eps)
+    assert sum(u["n_valid"] for u in ups) + t.fill == samples
+    assert [u["env_steps"] for u in ups] == _update_steps(eps, t.pcfg.n_steps * t.pcfg.n_envs)
+    assert summary["scheduler"]["current_task"] == "tiny-mw3"
+    # eval_pool: the target, then the pool's other task, at every evaluation point.
+    evals = [(r["episodes_done"], r["task"], r["target"]) for r in recs if r["type"] == "eval"]
+    assert evals == [
+        (k, n, n == "tiny-mw3") for k in (2, 4, 6, 8) for n in ("tiny-mw3", "tiny-mw2")
+    ]
+    assert summary["final_eval"]["task"] == "tiny-mw3"
+
+
+def test_a_sampled_curriculum_draws_per_round(tmp_path):
+    # random: each round of E = 2 episodes runs one task, the draw a reference scheduler fed
+    # the logged outcomes round by round makes.
+    cfg = _config(tmp_path / "run", **{**CURRICULUM, "strategy": "random"}, episodes=12)
+    train(cfg)
+    eps = [r for r in read_jsonl(tmp_path / "run" / "metrics.jsonl") if r["type"] == "episode"]
+    ref = CurriculumScheduler.from_pool(cfg.resolve().pool, "random", cfg.target, cfg.scheduler)
+    for i in range(0, 12, 2):
+        a, b = eps[i : i + 2]
+        assert a["task"] == b["task"] == ref.current_task()
+        ref.record_round(a["task"], [a["success"], b["success"]])
+    assert len({r["task"] for r in eps}) == 2  # both tasks drawn with this seed
+
+
+@pytest.mark.slow  # a second curriculum run (≈ 10 s on the loaded 2-core machine)
+def test_a_curriculum_resumes_exactly_across_the_advance(tmp_path, curriculum):
+    out_a, a, _ = curriculum
+    out_b = tmp_path / "run"
+    train(_config(out_b, **CURRICULUM, episodes=6))  # after the advance, inside a rollout
+    b = PPOTrainer(_config(out_b, **CURRICULUM), resume=True)
+    assert b.scheduler.current_task() == "tiny-mw3" and b.rollout_steps > 0
+    b.run()
+    assert a.updates == b.updates and a.env_steps == b.env_steps and a.fill == b.fill
+    for x, y in zip(jax.tree.leaves(a.state), jax.tree.leaves(b.state), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    keep = ("episode", "ppo_update", "eval", "advance")
+    strip = [
+        [{k: v for k, v in r.items() if k != "wall_s"} for r in read_jsonl(o / "metrics.jsonl")
+         if r["type"] in keep]
+        for o in (out_a, out_b)
+    ]  # fmt: skip
+    assert strip[0] == strip[1]
