@@ -9,7 +9,9 @@ a third strategy besides complexity are in the table, and appended to table.md),
 <out>/paired_target.json (Table IV: target-only − each adaptive strategy, `learnability` or
 `progress`, written when one of them and `target` are in the table, and appended to table.md),
 <out>/learning_curves.png, <out>/progression_heatmap.png, <out>/time_to_threshold.png (Kaplan-Meier
-per strategy) and <out>/metadata.json. --preset strong trains the strong learner; --resume picks a
+per strategy) and <out>/metadata.json; --report also draws <out>/rliable.png (rliable's IQM,
+probability of improvement over complexity and performance profiles of the per-seed final gap
+closed, of every tabled strategy, reused ones included; needs the analysis extra). --preset strong trains the strong learner; --resume picks a
 stopped table up (strategies with checkpoints continue, the rest start). --report writes the same
 outputs from the strategies' finished summary.json without training (each passed through
 jaxcl.analysis.migrate's add_missing_fields, refresh_threshold_fields and resummarize, so an older summary is
@@ -34,7 +36,12 @@ from jaxcl.analysis.report import comparison_markdown
 from jaxcl.analysis.target_outcomes import paired_comparisons, paired_markdown
 from jaxcl.compare import run_strategies
 from jaxcl.curriculum import CurriculumProtocol
-from jaxcl.figures import learning_curves, progression_heatmap, time_to_threshold_curves
+from jaxcl.figures import (
+    learning_curves,
+    progression_heatmap,
+    table_rliable_figure,
+    time_to_threshold_curves,
+)
 from jaxcl.metadata import run_metadata, write_metadata
 from jaxcl.sweep import SweepPartial, add_sweep_arguments, sweep_options
 from jaxcl.training.checkpoint import CheckpointStore
@@ -289,6 +296,7 @@ def main(name, pool, strategies, defaults, doc):
         {s["strategy"]: s for s in summaries}, args.out / "time_to_threshold.png"
     )
     if args.report:  # keep the training programs' provenance (and an export record); add ours
+        table_rliable_figure(summaries, args.out / "rliable.png")
         meta_path = args.out / "metadata.json"
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         meta["report"] = report_meta

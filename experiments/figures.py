@@ -19,7 +19,6 @@ printed line without it; 10,000 bootstrap resamples, a few minutes per folder).
 """
 
 import argparse
-import functools
 import json
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from jaxcl.figures import (
     learned_scatter,
     learning_curves,
     progression_heatmap,
+    table_rliable_figure,
     time_to_threshold_curves,
     validation_scatter,
 )
@@ -106,29 +106,13 @@ def _table_figures(
     return [draw[n](p) for n, p in paths.items() if p.exists() or not redraw_only]
 
 
-@functools.cache
-def _rliable_drawer():
-    """jaxcl.figures_rliable.rliable_figure, or None without the analysis extra (said once)."""
-    try:
-        from jaxcl.figures_rliable import rliable_figure
-    except ImportError as err:
-        print(f"rliable.png skipped: {err}")
-        return None
-    return rliable_figure
-
-
 def _rliable_figure(root: Path) -> Path | None:
-    """``root/rliable.png`` of the folder's per-seed final gap closed, when every strategy has
-    it for at least 2 seeds (tables from before the final evaluation's ceilings have none)."""
+    """``root/rliable.png`` of the folder's strategies
+    (:func:`jaxcl.figures.table_rliable_figure`)."""
     summaries = [
         json.loads((d / "summary.json").read_text()) for d in _strategy_dirs(root).values()
     ]
-    scored = bool(summaries) and all(
-        len(s["per_seed"]) >= 2 and all(row.get("gap_closed") is not None for row in s["per_seed"])
-        for s in summaries
-    )
-    draw = _rliable_drawer() if scored else None
-    return draw(summaries, root / "rliable.png") if draw else None
+    return table_rliable_figure(summaries, root / "rliable.png")
 
 
 def main():

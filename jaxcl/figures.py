@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -572,3 +573,29 @@ def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, path)
+
+
+@functools.cache
+def _rliable_drawer():
+    """:func:`jaxcl.figures_rliable.rliable_figure`, or None without the ``analysis`` extra
+    (said once per process)."""
+    try:
+        from jaxcl.figures_rliable import rliable_figure
+    except ImportError as err:
+        print(f"rliable.png skipped: {err} (pip install 'jaxcl[analysis]')")
+        return None
+    return rliable_figure
+
+
+def table_rliable_figure(summaries: Sequence[Mapping], path: str | Path) -> Path | None:
+    """``path``: the rliable figure of a table's strategies (IQM, probability of improvement
+    over ``complexity``, performance profiles of the per-seed final gap closed;
+    :func:`jaxcl.figures_rliable.rliable_figure`) when every strategy has the gap closed on at
+    least 2 seeds (tables from before the final evaluation's ceilings have none) and the
+    ``analysis`` extra is installed; else None, and rliable is not asked."""
+    scored = bool(summaries) and all(
+        len(s["per_seed"]) >= 2 and all(r.get("gap_closed") is not None for r in s["per_seed"])
+        for s in summaries
+    )
+    draw = _rliable_drawer() if scored else None
+    return draw(list(summaries), path) if draw else None

@@ -184,7 +184,9 @@ def test_experiments_figures_writes_rliable_png_into_a_scored_table_folder(
         calls.append([s["strategy"] for s in summaries])
         return rf.rliable_figure(summaries, path, reps=30, taus=[0.8])
 
-    monkeypatch.setattr(ef, "_rliable_drawer", lambda: draw)
+    import jaxcl.figures
+
+    monkeypatch.setattr(jaxcl.figures, "_rliable_drawer", lambda: draw)
     scored = _table(tmp_path / "scored")
     assert ef._rliable_figure(scored) == scored / "rliable.png"
     assert (scored / "rliable.png").stat().st_size > 0 and calls == [["complexity", "target"]]
@@ -197,10 +199,14 @@ def test_experiments_figures_writes_rliable_png_into_a_scored_table_folder(
 def test_experiments_figures_without_rliable_says_so_once(tmp_path, monkeypatch, capsys):
     import sys
 
+    import jaxcl.figures
+
     ef = _experiments_figures()
+    jaxcl.figures._rliable_drawer.cache_clear()  # a fresh process's first ask
     monkeypatch.setitem(sys.modules, "jaxcl.figures_rliable", None)  # the import now fails
     root = _table(tmp_path / "scored")
     assert ef._rliable_figure(root) is None and ef._rliable_figure(root) is None
     assert not (root / "rliable.png").exists()
     (line,) = capsys.readouterr().out.splitlines()
     assert line.startswith("rliable.png skipped:")
+    jaxcl.figures._rliable_drawer.cache_clear()  # the next test's process has rliable again
