@@ -138,8 +138,8 @@ class TrainConfig:
     1 = one episode at a time (the default). ``E > 1`` runs episode rounds: the next ``E``
     episodes at once, one acting dispatch for all of them per step, the updates due in a step
     in one dispatch; checkpoints, evaluations and the budget check fall between rounds (every
-    env at an episode boundary), so a resume stays exact. Needs strategy ``target`` and the
-    host loop."""
+    env at an episode boundary), so a resume stays exact. A curriculum switches task between
+    rounds (the scheduler is read once per round). Host loop only."""
     learner: str = "maddpg"
     """``maddpg`` (the preset and ``maddpg`` overrides) or ``ppo``: PPO with one network shared
     by every agent (:mod:`jaxcl.ppo`, its settings from :class:`~jaxcl.ppo.PPOConfig` and the
@@ -200,12 +200,6 @@ class TrainConfig:
         ordered = self.strategy in ("complexity", "reverse") and len(tasks) > 2
         if self.complexity is None and ordered:  # two or more tasks before the target
             raise ValueError(_missing_complexity(self.strategy, "orders the tasks by C"))
-        if self.num_envs > 1 and self.strategy != "target":
-            raise ValueError(
-                f"num_envs: {self.num_envs} envs run rounds of episodes on one task, which "
-                f"strategy {self.strategy!r} may switch between episodes; use strategy "
-                "'target' or num_envs=1"
-            )
         if self.target is not None and self.target not in tasks:
             raise ValueError(f"target: {self.target!r} is not in the pool {list(tasks)}")
         valid = {f.name for f in dataclasses.fields(MADDPGConfig)} - set(_DERIVED_MADDPG)

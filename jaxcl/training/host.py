@@ -349,16 +349,21 @@ class Trainer:
                         fault = (0, bad, self.episode, self.env_steps, "")
                         raise group.diverged([fault])
                     before = self.episode
+                    # A round's episodes all ran task_name (jaxcl.training.host_rounds); one
+                    # episode is CurriculumScheduler.record, exactly.
+                    events = self.scheduler.record_round(task_name, [r["success"] for r in recs])
                     for i, rec in enumerate(recs):
-                        events = self.scheduler.record(task_name, rec["success"])
                         self.episode += 1
                         wall_s = group.wall_s + group.segment_s()
                         self.log.write(records.episode(**rec, wall_s=wall_s))
                         if upd is not None and i == len(recs) - 1:
                             self.log.write(upd)
-                        for ev in events:
-                            adv = records.advance(env_steps=rec["env_steps"], event=ev._asdict())
-                            self.log.write(adv)
+                        for ev in events:  # after the episode that caused it
+                            if ev.episode == rec["episode"]:
+                                adv = records.advance(
+                                    env_steps=rec["env_steps"], event=ev._asdict()
+                                )
+                                self.log.write(adv)
                     done = self._done()
                     group.after_episodes(before, self.episode, done, self._evaluate_all, self.save)
                     bar.update(self.episode, self.env_steps, task=task_name)

@@ -38,9 +38,12 @@ transitions, bit for bit (tested).
 
 **Records.** After a round, the episodes' records in episode order (``env_steps`` and
 ``updates`` as they stood at each episode's end), then one ``update`` record for the round's
-updates. Every episode of a round runs the scheduler's current task, so rounds need strategy
-``target`` (:class:`~jaxcl.training.config.TrainConfig` refuses others: a curriculum may switch
-task between two episodes of a round).
+updates, then the round's ``advance`` record if the curriculum advanced (after the episode
+that caused it). Every episode of a round runs the task the scheduler holds when the round
+starts, and the round's outcomes are recorded with
+:meth:`~jaxcl.curriculum.CurriculumScheduler.record_round`: a curriculum switches task between
+rounds (an ordered strategy advances at most once per round, a sampled one draws once per
+round), as the PPO loop's (:mod:`jaxcl.training.ppo_host`).
 
 Shape legend: ``E`` envs, ``N`` agent slots, ``O`` slot obs, ``A`` actions.
 """

@@ -6,7 +6,7 @@ import pytest
 
 from jaxcl.maddpg import MADDPGConfig, ReplayBuffer, init_state
 from jaxcl.maddpg.buffer import FIELDS, Batch
-from jaxcl.training import TrainConfig, Trainer, read_jsonl, train
+from jaxcl.training import Trainer, read_jsonl, train
 from jaxcl.training.host_jit import acc_zero, make_multi_update, make_train_update
 
 from .helpers import tiny_config
@@ -176,8 +176,42 @@ def test_round_records(straight_rounds):
 def test_num_envs_validation(tmp_path):
     with pytest.raises(ValueError, match="num_envs: expected an integer >= 1"):
         _mw_config(tmp_path, num_envs=0)
-    with pytest.raises(ValueError, match="num_envs: 2 envs run rounds"):
-        TrainConfig(tasks=("tiny-n1-m1", "tiny-n2-m2"), strategy="random", episodes=2, num_envs=2)
     spread = tiny_config(tmp_path, num_envs=2, backend="jax")
     with pytest.raises(ValueError, match="backend 'pettingzoo'"):
         spread.resolve()
+
+
+@pytest.mark.slow  # two runs through the pool (≈ 15 s on the loaded 2-core machine)
+def test_rounds_follow_a_curriculum_and_resume_across_the_advance(tmp_path):
+    # parameter order, timeout 3: rounds of two episodes on the 2-walker task until the round
+    # whose episode reaches 3 there (episode 2: the round's second episode still ran on it),
+    # then the 3-walker target; the advance record follows the episode that caused it. Cut at
+    # 4 episodes (after the advance) and resumed, the run is the straight one record for record.
+    from jaxcl.curriculum import SchedulerConfig
+
+    kw = dict(
+        tasks=("tiny-mw2", "tiny-mw3"),
+        strategy="parameter",
+        scheduler=SchedulerConfig(window=2, timeout=3, seed=0),
+        num_envs=2,
+        eval_pool=True,
+        **ROUND_RUN,
+    )
+    out_a, out_b = tmp_path / "a", tmp_path / "b"
+    a = Trainer(_mw_config(out_a, episodes=8, **kw))
+    a.run()
+    recs = _records(out_a / "metrics.jsonl")
+    eps = [r for r in recs if r["type"] == "episode"]
+    assert [r["task"] for r in eps] == ["tiny-mw2"] * 4 + ["tiny-mw3"] * 4
+    (adv,) = [r for r in recs if r["type"] == "advance"]
+    assert (adv["episode"], adv["task_episodes"], adv["to_task"]) == (2, 3, "tiny-mw3")
+    kinds = [(r["type"], r.get("episode")) for r in recs if r["type"] in ("episode", "advance")]
+    assert kinds[kinds.index(("advance", 2)) - 1] == ("episode", 2)
+    assert a.scheduler.episodes("tiny-mw2") == 4
+    train(_mw_config(out_b, episodes=4, **kw))
+    b = Trainer(_mw_config(out_b, episodes=8, **kw), resume=True)
+    assert b.scheduler.current_task() == "tiny-mw3"
+    b.run()
+    for x, y in zip(_leaves(a.state), _leaves(b.state), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert _records(out_a / "metrics.jsonl") == _records(out_b / "metrics.jsonl")
