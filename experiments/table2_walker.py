@@ -13,6 +13,8 @@ core (≈ 90 min at 3M env steps), so every unit finishes inside a session:
         # experiments/results/table2_walker/complexity/seed0/
     python experiments/table2_walker.py --strategy complexity --seed 0 --print   # the commands
     python experiments/table2_walker.py --report      # table.md and table2_walker.json
+    python experiments/table2_walker.py --todo        # one line per unit without results,
+        # seed-major (seed 0 of every strategy first), for a chain script or any scheduler
 
 Target-only on this pool is the screen's training (the same target, seed, slots and settings;
 the pool's other tasks are never trained), so `--report` reads the committed screen seeds
@@ -255,6 +257,19 @@ def parameter_is_complexity(results: Path) -> str:
     return "yes, checked on the scores" if a == b else f"NO: {a} vs {b}"
 
 
+def todo(results: Path, seeds=SEEDS) -> list[tuple[str, int]]:
+    """The units without results, seed-major: ``[(strategy, seed), ...]`` (a target seed the
+    screen has is done)."""
+    out = []
+    for k in seeds:
+        for strategy in STRATEGIES:
+            here = results / strategy / f"seed{k}" / "evaluation.json"
+            screen = SCREEN / f"seed{k}" / "evaluation.json"
+            if not here.is_file() and not (strategy == "target" and screen.is_file()):
+                out.append((strategy, k))
+    return out
+
+
 def report(results: Path, seeds, budget: int) -> dict:
     rows = {s: strategy_rows(s, seeds, budget, results) for s in STRATEGIES}
     rows = {s: r for s, r in rows.items() if r}
@@ -288,7 +303,12 @@ def main(argv=None) -> int:
     ap.add_argument("--results", type=Path, default=RESULTS)
     ap.add_argument("--print", action="store_true", help="print the unit's commands, run nothing")
     ap.add_argument("--report", action="store_true", help="write the table from the results")
+    ap.add_argument("--todo", action="store_true", help="print a line per unit still to run")
     args = ap.parse_args(argv)
+    if args.todo:
+        for strategy, k in todo(args.results):
+            print(f"python experiments/table2_walker.py --strategy {strategy} --seed {k}")
+        return 0
     if args.report:
         table = report(args.results, SEEDS, args.budget_steps)
         print(markdown(table))

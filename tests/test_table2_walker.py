@@ -86,3 +86,19 @@ def test_a_unit_prints_its_commands(t2, capsys, monkeypatch):
     assert "--seeds 3 --budget-steps 3000000" in train and "--learner ppo" in train
     assert train.endswith("--out runs/table2_walker/random_s3")
     assert "--run-dir runs/table2_walker/random_s3/seed3 --episodes 50" in evaluate
+
+
+def test_todo_lists_the_units_without_results_seed_major(t2, tmp_path):
+    # Nothing under a fresh results folder: every unit but the screen's target seeds, seed 0's
+    # strategies first.
+    units = t2["todo"](tmp_path)
+    screen = {int(p.parent.name[4:]) for p in SCREEN.glob("seed*/evaluation.json")}
+    assert len(units) == 4 * 5 - len(screen) and units[:3] == [
+        ("complexity", 0),
+        ("random", 0),
+        ("reverse", 0),
+    ]
+    assert all(s != "target" or k not in screen for s, k in units)
+    (tmp_path / "random" / "seed0").mkdir(parents=True)
+    (tmp_path / "random" / "seed0" / "evaluation.json").write_text("{}")
+    assert ("random", 0) not in t2["todo"](tmp_path)
