@@ -577,8 +577,7 @@ def gap_curves(results: Mapping[str, str | Path], path: str | Path) -> Path:
 
 @functools.cache
 def _rliable_drawer():
-    """:func:`jaxcl.figures_rliable.rliable_figure`, or None without the ``analysis`` extra
-    (said once per process)."""
+    """:func:`jaxcl.figures_rliable.rliable_figure`; None without the extra (said once)."""
     try:
         from jaxcl.figures_rliable import rliable_figure
     except ImportError as err:
@@ -588,11 +587,9 @@ def _rliable_drawer():
 
 
 def table_rliable_figure(summaries: Sequence[Mapping], path: str | Path) -> Path | None:
-    """``path``: the rliable figure of a table's strategies (IQM, probability of improvement
-    over ``complexity``, performance profiles of the per-seed final gap closed;
-    :func:`jaxcl.figures_rliable.rliable_figure`) when every strategy has the gap closed on at
-    least 2 seeds (tables from before the final evaluation's ceilings have none) and the
-    ``analysis`` extra is installed; else None, and rliable is not asked."""
+    """``path``: :func:`jaxcl.figures_rliable.rliable_figure` of a table's strategies when each
+    has the final gap closed on >= 2 seeds (older tables have none) and the ``analysis`` extra
+    is installed; else None (rliable not asked)."""
     scored = bool(summaries) and all(
         len(s["per_seed"]) >= 2 and all(r.get("gap_closed") is not None for r in s["per_seed"])
         for s in summaries
