@@ -450,8 +450,7 @@ class Curriculum:
     """jax: all seeds in one jitted program; pettingzoo: one host-loop run per seed."""
     preset: Preset = "strong"
     learner: Learner = "maddpg"
-    """maddpg, or ppo (MultiWalker; a curriculum switches task between rounds of its n_envs
-    episodes; see train --help)."""
+    """maddpg, or ppo (MultiWalker; task switches between rounds of 8 episodes; train --help)."""
     share_params: bool = False
     """One actor and one critic for every agent slot (see train --help)."""
     maddpg: Annotated[LearnerFlags, tyro.conf.OmitArgPrefixes] = LearnerFlags()
