@@ -358,12 +358,8 @@ class Trainer:
                         self.log.write(records.episode(**rec, wall_s=wall_s))
                         if upd is not None and i == len(recs) - 1:
                             self.log.write(upd)
-                        for ev in events:  # after the episode that caused it
-                            if ev.episode == rec["episode"]:
-                                adv = records.advance(
-                                    env_steps=rec["env_steps"], event=ev._asdict()
-                                )
-                                self.log.write(adv)
+                        for adv in records.advances_after(rec, events):
+                            self.log.write(adv)
                     done = self._done()
                     group.after_episodes(before, self.episode, done, self._evaluate_all, self.save)
                     bar.update(self.episode, self.env_steps, task=task_name)

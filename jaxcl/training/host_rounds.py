@@ -38,8 +38,8 @@ transitions, bit for bit (tested).
 
 **Records.** After a round, the episodes' records in episode order (``env_steps`` and
 ``updates`` as they stood at each episode's end), then one ``update`` record for the round's
-updates, then the round's ``advance`` record if the curriculum advanced (after the episode
-that caused it). Every episode of a round runs the task the scheduler holds when the round
+updates; an ``advance`` record, when the curriculum advanced, follows the record of the
+episode that caused it. Every episode of a round runs the task the scheduler holds when the round
 starts, and the round's outcomes are recorded with
 :meth:`~jaxcl.curriculum.CurriculumScheduler.record_round`: a curriculum switches task between
 rounds (an ordered strategy advances at most once per round, a sampled one draws once per

@@ -366,9 +366,6 @@ def setup_or_release(group: RunGroup, setup: Callable[[], None]) -> None:
         raise
 
 
-__all__ = ["CHECKPOINT_VERSION", "RunGroup", "setup_or_release"]
-
-
 def evaluate_pool(
     config: TrainConfig, evaluate: Callable[[str], dict[str, Any]], log: RunLog
 ) -> dict[str, Any]:
@@ -380,9 +377,10 @@ def evaluate_pool(
     """
     target = config.target_task
     names = [target] + ([n for n in config.tasks if n != target] if config.eval_pool else [])
-    first = None
-    for name in names:
-        rec = evaluate(name)
+    evals = [evaluate(name) for name in names]
+    for rec in evals:
         log.write(rec)
-        first = rec if first is None else first
-    return first
+    return evals[0]
+
+
+__all__ = ["CHECKPOINT_VERSION", "RunGroup", "evaluate_pool", "setup_or_release"]

@@ -39,8 +39,8 @@ after it (:func:`~jaxcl.training.lifecycle.evaluate_pool`).
 
 **Records** (:mod:`jaxcl.training.records`): after a round its ``episode`` records (``noise_std``
 = the policy's mean std, in action units, when the round started), then one ``ppo_update``
-record per update that ran in the round, then the round's ``advance`` record if the curriculum
-advanced (after the episode that caused it).
+record per update that ran in the round; an ``advance`` record, when the curriculum advanced,
+follows the record of the episode that caused it.
 
 Shape legend: ``E`` envs, ``N`` agent slots, ``O`` slot obs, ``A`` actions, ``T`` the task's
 ``max_cycles`` (the longest of the pool for the capacity), ``C`` the rollout's capacity in
@@ -369,12 +369,8 @@ class PPOTrainer:
                         self.episode += 1
                         wall_s = group.wall_s + group.segment_s()
                         self.log.write(records.episode(**rec, wall_s=wall_s))
-                        for ev in events:  # after the episode that caused it
-                            if ev.episode == rec["episode"]:
-                                adv = records.advance(
-                                    env_steps=rec["env_steps"], event=ev._asdict()
-                                )
-                                self.log.write(adv)
+                        for adv in records.advances_after(rec, events):
+                            self.log.write(adv)
                     for upd in upds:
                         self.log.write(upd)
                     if self.bad_update is not None:  # a NaN/inf loss or gradient: stop, as MADDPG

@@ -295,6 +295,17 @@ def advance(*, env_steps: int, event: Mapping[str, Any]) -> dict[str, Any]:
     return {"type": "advance", "env_steps": int(env_steps), **event}
 
 
+def advances_after(episode_record: Mapping[str, Any], events: Sequence[Any]) -> list[dict]:
+    """The ``advance`` records of the scheduler ``events`` (:class:`~jaxcl.curriculum.Event`)
+    that the episode of ``episode_record`` (its ``"episode"`` index) caused, stamped with its
+    ``env_steps``: what a host loop writes right after that episode's record."""
+    return [
+        advance(env_steps=episode_record["env_steps"], event=ev._asdict())
+        for ev in events
+        if ev.episode == episode_record["episode"]
+    ]
+
+
 def resume(*, step: int, env_steps: int, skipped: Sequence[Sequence[Any]]) -> dict[str, Any]:
     """A ``resume`` record: checkpoint ``step`` restored, ``skipped`` the unreadable newer ones."""
     return {
@@ -338,6 +349,7 @@ __all__ = [
     "SUMMARY_FIELDS",
     "UPDATE_FIELDS",
     "advance",
+    "advances_after",
     "check",
     "episode",
     "evaluation",

@@ -54,8 +54,8 @@ def _trained(tmp_path_factory, name, **kw):
 def _log(out):
     """``(every record, episode records, ppo_update records)`` of a run."""
     recs = read_jsonl(out / "metrics.jsonl")
-    kind = lambda k: [r for r in recs if r["type"] == k]  # noqa: E731
-    return recs, kind("episode"), kind("ppo_update")
+    eps, ups = ([r for r in recs if r["type"] == k] for k in ("episode", "ppo_update"))
+    return recs, eps, ups
 
 
 @pytest.fixture(scope="module")
