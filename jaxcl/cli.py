@@ -159,7 +159,7 @@ class Validate:
     seed: int = 0
     """Seed of rollouts, permutations and bootstrap."""
     out: Path = Path("runs/validate")
-    """Output directory: validation.json, validation.md, validation.png (per family)."""
+    """Output directory: validation.json/.md/.png and metadata.json (per family)."""
     difficulty: Literal["return", "success", "learned"] = "return"
     """Difficulty: negated mean per-agent random return, 1 - random success rate, or learned."""
     budget_steps: int = 100_000

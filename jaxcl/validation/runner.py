@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxcl.envs import Trajectories, rollout
 from jaxcl.envs.jax_rollout import RANDOM, RolloutPolicy
+from jaxcl.metadata import write_metadata
 from jaxcl.metrics import (
     DEFAULT_ALPHA,
     DEFAULT_THETA,
@@ -398,8 +399,9 @@ def validate_suite(
 
     Scores every task (:func:`score_tasks`), then for each family computes
     :func:`~jaxcl.validation.report.validate_table` and writes ``validation.json``,
-    ``validation.md`` and ``validation.png``: into ``out_dir`` for a one-family suite, into
-    ``out_dir/<family>/`` otherwise.
+    ``validation.md``, ``validation.png`` and ``metadata.json`` (git SHA, package versions,
+    device, the command line, wall time since the call began): into ``out_dir`` for a
+    one-family suite, into ``out_dir/<family>/`` otherwise.
 
     Args:
         suite: a built-in suite name, a TOML path, or a loaded :class:`~jaxcl.tasks.Suite`.
@@ -435,6 +437,7 @@ def validate_suite(
             (:func:`check_policy_tasks`).
     """
     check_backend(backend)
+    start = time.perf_counter()
     suite_arg = suite if isinstance(suite, str | Path) else None
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
     if (difficulty == "learned") != (learned is not None):
@@ -521,6 +524,18 @@ def validate_suite(
             }
         target = out_dir if len(suite.families) == 1 else out_dir / family
         write_validation_outputs(target, result)
+        write_metadata(
+            target / "metadata.json",
+            experiment="validate",
+            suite=suite.name,
+            family=family,
+            episodes=int(episodes),
+            seed=int(seed),
+            difficulty=difficulty,
+            backend=result["backend"],
+            policy=policy.name,
+            wall_s=time.perf_counter() - start,
+        )
         results[family] = result
     return results
 

@@ -43,6 +43,15 @@ def test_validate_with_a_policy_keeps_the_random_difficulty(tmp_path):
     assert "trajectories of policy assignment" in (tmp_path / "a" / "validation.md").read_text()
     assert "policy assignment" in validation_text(assign).splitlines()[0]
     assert "policy" not in validation_text(rand).splitlines()[0]  # the paper's text, unchanged
+    # Provenance beside each family's table: the protocol, the packages, a wall time.
+    meta = json.loads((tmp_path / "a" / "metadata.json").read_text())
+    assert (meta["experiment"], meta["suite"], meta["family"]) == (
+        "validate",
+        "tiny-suite",
+        "spread",
+    )
+    assert (meta["episodes"], meta["seed"], meta["policy"]) == (4, 0, "assignment")
+    assert meta["packages"]["jax"] and meta["wall_s"] > 0
 
 
 def test_score_tasks_takes_a_resolved_policy_and_refuses_what_it_cannot_run():
