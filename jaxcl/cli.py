@@ -521,6 +521,8 @@ class Evaluate:
     """Checkpoint step to evaluate."""
     json: bool = False
     """Print one JSON object instead of a paragraph."""
+    sampled: bool = False
+    """MultiWalker PPO runs: act with Gaussian samples (as in training), not the mean."""
 
     def run(self) -> int:
         from jaxcl.evaluation import evaluate, evaluate_text, run_family
@@ -529,7 +531,10 @@ class Evaluate:
             from jaxcl.evaluation_multiwalker import print_evaluation
 
             kw = dict(task=self.task, episodes=self.episodes, seed=self.seed, step=self.step)
-            return print_evaluation(self.run_dir, suite=self.suite, as_json=self.json, **kw)
+            kw.update(suite=self.suite, as_json=self.json, sampled=self.sampled)
+            return print_evaluation(self.run_dir, **kw)
+        if self.sampled:
+            raise ValueError("--sampled: only for a MultiWalker run (of the PPO learner)")
         row = evaluate(
             self.run_dir,
             task=self.task,

@@ -264,7 +264,7 @@ def load_actors(run_dir: str | Path, step: int | None = None) -> RunPolicy:
 
 
 def actor_host_policy(
-    run: RunPolicy, task: Task, env: Any
+    run: RunPolicy, task: Task, env: Any, *, sampled: bool = False
 ) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
     """A run's deterministic actors as a host policy on a PettingZoo env, either family (for a
     MultiWalker run, which :func:`evaluate` cannot run: :mod:`jaxcl.evaluation_multiwalker`).
@@ -277,19 +277,36 @@ def actor_host_policy(
         run: :func:`load_actors` of the run.
         task: the task ``env`` runs; it must fit the run's slots.
         env: its adapter (:func:`jaxcl.envs.make_env`).
+        sampled: a PPO run only: act with the policy's clipped Gaussian samples, as in
+            training, instead of its clipped mean; each step's key is drawn from the policy's
+            generator (so an episode's seed fixes its actions).
 
     Returns:
         ``policy(raw [N, O_raw] float32, rng) -> actions [N, A]`` for the task's ``N`` agents (as
         :func:`jaxcl.training.run_episode` takes it).
+
+    Raises:
+        ValueError: ``sampled`` for a MADDPG run (its actors are deterministic; exploration
+            noise is not part of the policy).
     """
     n_max, l_max = run.maddpg.n_max, run.l_max
-    if run.config.learner == "ppo":  # the clipped mean of the shared Gaussian policy
+    if sampled and run.config.learner != "ppo":
+        raise ValueError(
+            f"--sampled: a {run.config.learner} run's actors are deterministic (exploration "
+            "noise is not part of the policy); sampled actions are for PPO runs"
+        )
+    if run.config.learner == "ppo":  # the clipped mean (or a sample) of the shared Gaussian
         from jaxcl.ppo import make_networks
 
-        greedy = jax.jit(make_networks(run.config.resolve().ppo).act_deterministic)
+        nets = make_networks(run.config.resolve().ppo)
+        greedy = jax.jit(nets.act_deterministic)
+        sample = jax.jit(lambda p, o, k: nets.act(p, o, k).env_action)
 
         def ppo_policy(raw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
             obs, _ = slot_obs(task, env, raw, n_max, l_max)  # [n_max, O]
+            if sampled:
+                key = jax.random.key(int(rng.integers(2**32, dtype=np.uint64)))
+                return np.asarray(sample(run.actor_params, obs, key))[: task.n_agents]
             return np.asarray(greedy(run.actor_params, obs))[: task.n_agents]
 
         return ppo_policy

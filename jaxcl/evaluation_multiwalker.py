@@ -1,6 +1,7 @@
-"""A MultiWalker run's deterministic policy on the real PettingZoo env, beside the uniform-random
-and zero-action policies on the same episodes: what ``jaxcl evaluate`` reports for a MultiWalker
-run of either learner (MADDPG or PPO).
+"""A MultiWalker run's policy (its deterministic actions, or with ``sampled`` a PPO run's
+Gaussian samples) on the real PettingZoo env, beside the uniform-random and zero-action policies
+on the same episodes: what ``jaxcl evaluate`` reports for a MultiWalker run of either learner
+(MADDPG or PPO).
 
 MultiWalker has no optimal controller to close a gap to, so the run is reported beside the two
 policies that bracket "not learned": ``random`` (uniform random torques: falls within ≈ 85 steps)
@@ -79,6 +80,7 @@ def evaluate_multiwalker(
     suite: str | None = None,
     baselines: Sequence[str] = BASELINES,
     report: Callable[[str, dict[str, Any]], None] | None = None,
+    sampled: bool = False,
 ) -> dict[str, Any]:
     """A MultiWalker run's deterministic policy (newest checkpoint, or ``step``) beside
     ``baselines`` on the same ``episodes`` (episode ``e`` resets with ``seed + e``).
@@ -88,16 +90,19 @@ def evaluate_multiwalker(
             ``suite`` (default: the suite the run trained on).
         report: called with each policy's name and summary as soon as it is done (the CLI
             prints a line; an evaluation of the run and both baselines takes minutes).
+        sampled: a PPO run only: the run acts with its policy's Gaussian samples, as in
+            training, instead of the clipped mean (:func:`jaxcl.evaluation.actor_host_policy`).
 
     Returns:
         ``{"task", "episodes", "seed", "episode_seeds": [first, last], "run", "learner",
-        "preset", "step", "verified", "policies": {"run" | baseline: summary}}``, each summary
+        "preset", "step", "verified", "action": "mean" | "sampled", "policies": {"run" |
+        baseline: summary}}``, each summary
         with the fields of :func:`episode_summary`.
 
     Raises:
         ValueError: ``episodes`` < 1, an unknown baseline, a run that is not MultiWalker, a task
             that is not MultiWalker or needs more walkers than the run has slots, or anything
-            :func:`jaxcl.evaluation.load_actors` refuses.
+            :func:`jaxcl.evaluation.load_actors` refuses; ``sampled`` for a MADDPG run.
     """
     if episodes < 1:
         raise ValueError(f"--episodes: expected an integer >= 1, got {episodes}")
@@ -118,7 +123,7 @@ def evaluate_multiwalker(
         )
     env = make_env(target)
     seeds = [int(seed) + e for e in range(int(episodes))]
-    policies: dict[str, HostPolicy] = {"run": actor_host_policy(run, target, env)}
+    policies: dict[str, HostPolicy] = {"run": actor_host_policy(run, target, env, sampled=sampled)}
     if "random" in baselines:
         policies["random"] = random_policy(env)
     if "zero" in baselines:
@@ -138,6 +143,7 @@ def evaluate_multiwalker(
         "preset": run.config.preset,
         "step": run.step,
         "verified": run.verified,
+        "action": "sampled" if sampled else "mean",
         "policies": rows,
     }
 
@@ -156,7 +162,8 @@ def policy_line(name: str, r: dict[str, Any]) -> str:
 def multiwalker_text(row: dict[str, Any]) -> str:
     """The terminal text of :func:`evaluate_multiwalker`'s row: a heading, a line per policy."""
     head = (
-        f"{row['run']} ({row['learner']}, checkpoint {row['step']}) on {row['task']}, "
+        f"{row['run']} ({row['learner']}, checkpoint {row['step']}"
+        f"{', sampled actions' if row.get('action') == 'sampled' else ''}) on {row['task']}, "
         f"{row['episodes']} episodes (reset seeds {row['episode_seeds'][0]}–"
         f"{row['episode_seeds'][1]}); returns are mean per walker, displacement in Box2D units "
         "(success = no fall and a quarter of the course):"
@@ -173,6 +180,7 @@ def print_evaluation(
     step: int | None,
     suite: str | None,
     as_json: bool,
+    sampled: bool = False,
 ) -> int:
     """``jaxcl evaluate RUN_DIR`` on a MultiWalker run: a line per policy as it finishes, then
     the text (or one JSON object, ``as_json``); ``episodes`` None = 50, ``seed`` None = 10 000
@@ -185,6 +193,7 @@ def print_evaluation(
         step=step,
         suite=suite,
         report=None if as_json else lambda k, r: print(policy_line(k, r), flush=True),
+        sampled=sampled,
     )
     print(json.dumps(row) if as_json else multiwalker_text(row))
     return 0

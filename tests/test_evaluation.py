@@ -156,6 +156,8 @@ def test_multiwalker_run_actors_load_and_evaluate_on_the_real_env(tmp_path):
     actions = policy(raw, np.random.default_rng(0))
     assert actions.shape == (2, 4) and np.all(np.abs(actions) <= 1.0)
     np.testing.assert_array_equal(actions, host_loop[:2])
+    with pytest.raises(ValueError, match="--sampled: a maddpg run's actors are deterministic"):
+        actor_host_policy(run, task, env, sampled=True)
 
     from jaxcl.evaluation_multiwalker import episode_summary
 

@@ -190,6 +190,48 @@ def test_jaxcl_evaluate_runs_a_ppo_run(straight, capsys):
     assert got["length_mean"] == summary["final_eval"]["length_mean"]
 
 
+def test_sampled_evaluation_acts_as_training_does(straight, capsys):
+    # --sampled: the clipped Gaussian samples, a key per step from the episode's generator:
+    # reproducible for a seed, different from the mean action, and refused where it has no
+    # meaning (a spread run; a MADDPG run's actors in actor_host_policy).
+    import json
+
+    from jaxcl.cli import main
+    from jaxcl.envs import make_env
+    from jaxcl.evaluation import actor_host_policy, load_actors
+    from jaxcl.training import run_episode
+    from jaxcl.training.episodes import stack_obs
+
+    out, t, _ = straight
+    run, task = load_actors(out), t.spec.tasks["tiny-mw2"]
+    env = make_env(task)
+    try:
+        mean = actor_host_policy(run, task, env)
+        sampled = actor_host_policy(run, task, env, sampled=True)
+        raw, _ = env.reset(seed=3)
+        obs = stack_obs(env, raw)
+        a1 = sampled(obs, np.random.default_rng(0))
+        a2 = sampled(obs, np.random.default_rng(0))
+        a3 = sampled(obs, np.random.default_rng(1))
+        np.testing.assert_array_equal(a1, a2)
+        assert not np.allclose(a1, a3) and not np.allclose(a1, mean(obs, None))
+        assert a1.shape == (2, 4) and np.all(np.abs(a1) <= 1.0)
+        first, again = run_episode(env, sampled, 5), run_episode(env, sampled, 5)
+        np.testing.assert_array_equal(first.returns, again.returns)
+    finally:
+        env.close()
+    argv = ["evaluate", str(out), "--episodes", "2", "--json"]
+    assert main(argv + ["--sampled"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["action"] == "sampled" and list(row["policies"]) == ["run", "random", "zero"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["action"] == "mean"
+    assert (
+        main(["evaluate", "--policy", "random", "--task", "spread-n2-m2-lr0.5", "--sampled"]) != 0
+    )
+    assert "--sampled" in capsys.readouterr().err
+
+
 def _update_steps(eps, every):
     """The env-step counters at which updates run: after each round (``E = 2`` episodes) whose
     end brings the rollout to ``every`` env steps or more."""
