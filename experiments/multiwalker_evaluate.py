@@ -5,6 +5,8 @@ Usage:
     python experiments/multiwalker_evaluate.py --run-dir runs/mw_strong --episodes 50 \
         --out experiments/results/multiwalker_strong/evaluation.json
     python experiments/multiwalker_evaluate.py --run-dir DIR --episodes 2   # prints, writes nothing
+    python experiments/multiwalker_evaluate.py --run-dir DIR --sampled --out DIR/evaluation_sampled.json
+        # a PPO run acting with its Gaussian samples (as in training), without the baselines
 
 The evaluation itself is ``jaxcl evaluate RUN_DIR`` (:mod:`jaxcl.evaluation_multiwalker`: a
 run of either learner, MADDPG or PPO; episode ``e`` resets with ``--seed + e`` for every
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcl.evaluation import read_run_config, run_family
-from jaxcl.evaluation_multiwalker import evaluate_multiwalker, policy_line
+from jaxcl.evaluation_multiwalker import BASELINES, evaluate_multiwalker, policy_line
 from jaxcl.metadata import run_metadata
 
 
@@ -72,6 +74,11 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=10_000, help="episode e resets with seed + e")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here")
     p.add_argument("--bin", type=int, default=250, help="training episodes per curve bin")
+    p.add_argument(
+        "--sampled",
+        action="store_true",
+        help="PPO runs: act with the policy's Gaussian samples, not its mean (no baselines)",
+    )
     args = p.parse_args()
     if args.episodes < 1:
         p.error("--episodes: must be at least 1")
@@ -85,6 +92,8 @@ def main() -> None:
         seed=args.seed,
         step=args.step,
         report=lambda name, r: print(policy_line(name, r), flush=True),
+        sampled=args.sampled,
+        baselines=() if args.sampled else BASELINES,
     )
     metrics = [json.loads(line) for line in (args.run_dir / "metrics.jsonl").open()]
     env_steps = max((m.get("env_steps", 0) for m in metrics), default=0)
@@ -99,6 +108,7 @@ def main() -> None:
         "maddpg": read_run_config(args.run_dir)[1].maddpg,
         "preset": row["preset"],
         "episode_seeds": row["episode_seeds"],
+        "action": row["action"],
         "policies": row["policies"],
         "training_curve": training_curve(metrics, args.bin),
         "wall_s": round(time.perf_counter() - t0, 1),

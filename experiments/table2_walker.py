@@ -8,13 +8,16 @@ core (≈ 90 min at 3M env steps), so every unit finishes inside a session:
 
     python experiments/table2_walker.py --strategy complexity --seed 0
         # jaxcl curriculum ... --out runs/table2_walker/complexity_s0 --resume (the sweep tool,
-        # local executor), then the 50-episode evaluation of experiments/multiwalker_evaluate.py,
-        # then the unit's small outputs (config, summary, evaluation, gzipped metrics) into
+        # local executor), then the 50-episode evaluation of experiments/multiwalker_evaluate.py
+        # and the same episodes with sampled actions (a secondary), then the unit's small outputs
+        # (config, summary, both evaluations, gzipped metrics) into
         # experiments/results/table2_walker/complexity/seed0/
     python experiments/table2_walker.py --strategy complexity --seed 0 --print   # the commands
     python experiments/table2_walker.py --report      # table.md and table2_walker.json
     python experiments/table2_walker.py --todo        # one line per unit without results,
         # seed-major (seed 0 of every strategy first), for a chain script or any scheduler
+    python experiments/table2_walker.py --strategy random --seed 0 --sampled-only
+        # only the sampled evaluation of a unit run before it existed (its runs/ folder)
 
 Target-only on this pool is the screen's training (the same target, seed, slots and settings;
 the pool's other tasks are never trained), so `--report` reads the committed screen seeds
@@ -27,7 +30,9 @@ Outcomes per seed: the final policy's mean per-walker return, falls per episode,
 displacement and success on the 50 fixed episodes (reset seeds 10000–10049); env steps to the
 first in-training evaluation (10 target episodes) with mean return > −20 ("stands") and with mean
 displacement > 5 units ("walks"), censored at the budget (Kaplan–Meier medians; paired restricted
-means up to the budget).
+means up to the budget). Secondary (added 2026-12-22, after the screen's relapse analysis and
+before any unit's sampled result): the final policy acting with its Gaussian samples on the same
+50 episodes, and complexity − each on that return.
 """
 
 from __future__ import annotations
@@ -74,7 +79,8 @@ PROTOCOL_FIELDS = {
 
 
 def unit_commands(strategy: str, seed: int, budget: int, runs: Path) -> list[list[str]]:
-    """The unit's two commands: train (the sweep tool, local) and the 50-episode evaluation."""
+    """The unit's commands: train (the sweep tool, local), the 50-episode evaluation, and the
+    same episodes with sampled actions (the secondary, :func:`sampled_command`)."""
     out = runs / f"{strategy}_s{seed}"
     train = ["jaxcl", "curriculum", "--pool", POOL, "--strategy", strategy,
              "--seeds", str(seed), "--budget-steps", str(budget), *TRAIN_FLAGS,
@@ -82,7 +88,16 @@ def unit_commands(strategy: str, seed: int, budget: int, runs: Path) -> list[lis
     evaluate = [sys.executable, str(ROOT / "multiwalker_evaluate.py"),
                 "--run-dir", str(out / f"seed{seed}"), "--episodes", "50",
                 "--out", str(out / "evaluation.json")]  # fmt: skip
-    return [train, evaluate]
+    return [train, evaluate, sampled_command(strategy, seed, runs)]
+
+
+def sampled_command(strategy: str, seed: int, runs: Path) -> list[str]:
+    """The secondary evaluation: the unit's final policy acting with its Gaussian samples on the
+    same 50 episodes (added 2026-12-22 after the screen's relapse analysis, RESULTS)."""
+    out = runs / f"{strategy}_s{seed}"
+    return [sys.executable, str(ROOT / "multiwalker_evaluate.py"),
+            "--run-dir", str(out / f"seed{seed}"), "--episodes", "50", "--sampled",
+            "--out", str(out / "evaluation_sampled.json")]  # fmt: skip
 
 
 def export_unit(strategy: str, seed: int, runs: Path, results: Path = RESULTS) -> Path:
@@ -96,6 +111,8 @@ def export_unit(strategy: str, seed: int, runs: Path, results: Path = RESULTS) -
     shutil.copy(src / "evaluation.json", dst / "evaluation.json")
     shutil.copy(src / "summary.json", dst / "summary.json")
     shutil.copy(src / "pool_scores.json", dst / "pool_scores.json")
+    if (src / "evaluation_sampled.json").is_file():
+        shutil.copy(src / "evaluation_sampled.json", dst / "evaluation_sampled.json")
     with (run / "metrics.jsonl").open("rb") as f, gzip.open(dst / "metrics.jsonl.gz", "wb") as g:
         shutil.copyfileobj(f, g)
     return dst
@@ -128,6 +145,10 @@ def seed_outcomes(folder: Path, strategy: str, seed: int, budget: int) -> dict:
     steps = [e["env_steps"] for e in evals]
     stands = time_to_threshold(steps, [e["return_mean"] for e in evals], STANDS, budget)
     walks = time_to_threshold(steps, [e["package_displacement"] for e in evals], WALKS, budget)
+    sampled_file = folder / "evaluation_sampled.json"
+    sampled = None
+    if sampled_file.is_file():
+        sampled = json.loads(sampled_file.read_text())["policies"]["run"]
     return {
         "seed": seed,
         "source": os.path.relpath(folder, ROOT),
@@ -139,6 +160,8 @@ def seed_outcomes(folder: Path, strategy: str, seed: int, budget: int) -> dict:
         "stands": stands.observed,
         "walks_at": walks.time,
         "walks": walks.observed,
+        "sampled_return": None if sampled is None else sampled["return_mean"],
+        "sampled_displacement": None if sampled is None else sampled["package_displacement_mean"],
     }
 
 
@@ -163,6 +186,11 @@ def summarize(rows: list[dict]) -> dict:
     out = {k: mean_ci([r[k] for r in rows]) for k in ("return", "falls", "displacement", "success")}
     for key in ("stands", "walks"):
         out[key] = {"reached": sum(r[key] for r in rows), **km(rows, key)}
+    have = [r for r in rows if r.get("sampled_return") is not None]
+    out["sampled"] = {
+        "seeds": [r["seed"] for r in have],
+        **{k: mean_ci([r[f"sampled_{k}"] for r in have]) for k in ("return", "displacement")},
+    }
     return out
 
 
@@ -186,6 +214,13 @@ def paired(a: list[dict], b: list[dict], budget: int) -> dict:
             tau=budget,
         )
         out[f"{key}_at"] = {"difference": p.difference, "ci95": list(p.ci), "method": p.method}
+    both = [
+        s for s in common if None not in (x[s].get("sampled_return"), y[s].get("sampled_return"))
+    ]
+    if len(both) >= 2:
+        p = paired_bootstrap([x[s]["sampled_return"] for s in both],
+                             [y[s]["sampled_return"] for s in both])  # fmt: skip
+        out["sampled_return"] = {"seeds": both, "difference": p.difference, "ci95": list(p.ci)}
     return out
 
 
@@ -240,6 +275,22 @@ def markdown(table: dict) -> str:
             f"| {name} | {','.join(map(str, p['seeds']))} | {_diff(p.get('return'))} | "
             f"{_diff(p.get('displacement'))} | {_diff(p.get('falls'))} | "
             f"{_diff(p.get('stands_at'), 0, 1e3)} | {_diff(p.get('walks_at'), 0, 1e3)} |"
+        )
+    lines += [
+        "",
+        "Secondary (added after the screen's relapse analysis, before any unit's sampled result):"
+        " the final policy acting with its Gaussian samples on the same 50 episodes; paired "
+        "complexity − each on return, over the seeds both have:",
+        "",
+        "| strategy | seeds | return (sampled) | displacement (sampled) | complexity − (return) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, s in table["strategies"].items():
+        d = table["paired"].get(name, {}).get("sampled_return")
+        lines.append(
+            f"| {name} | {','.join(map(str, s['sampled']['seeds'])) or '—'} | "
+            f"{_ci(s['sampled']['return'])} | {_ci(s['sampled']['displacement'])} | "
+            f"{_diff(d) if name != 'complexity' else ''} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -304,6 +355,8 @@ def main(argv=None) -> int:
     ap.add_argument("--print", action="store_true", help="print the unit's commands, run nothing")
     ap.add_argument("--report", action="store_true", help="write the table from the results")
     ap.add_argument("--todo", action="store_true", help="print a line per unit still to run")
+    ap.add_argument("--sampled-only", action="store_true",
+                    help="only the unit's sampled evaluation (a unit run before it existed)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.todo:
         for strategy, k in todo(args.results):
@@ -318,6 +371,16 @@ def main(argv=None) -> int:
     if args.budget_steps != BUDGET:
         print(f"note: --budget-steps {args.budget_steps} is not the protocol's {BUDGET}")
     cmds = unit_commands(args.strategy, args.seed, args.budget_steps, args.runs)
+    if args.sampled_only:
+        cmds = [sampled_command(args.strategy, args.seed, args.runs)]
+        if not args.print:
+            subprocess.run(cmds[0], check=True)
+            name = "evaluation_sampled.json"
+            dst = args.results / args.strategy / f"seed{args.seed}"
+            dst.mkdir(parents=True, exist_ok=True)
+            shutil.copy(args.runs / f"{args.strategy}_s{args.seed}" / name, dst / name)
+            print(f"wrote {dst / name}")
+            return 0
     if args.print:
         for c in cmds:
             print(" ".join(c))

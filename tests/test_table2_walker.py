@@ -43,6 +43,12 @@ def test_report_reads_the_screen_seeds_as_target_rows(t2, tmp_path):
         assert (r["stands_at"], r["stands"]) == _first(curve, "return_mean", -20, 3_000_000)
         assert (r["walks_at"], r["walks"]) == _first(curve, "package_displacement", 5, 3_000_000)
         assert r["return"] == ev["policies"]["run"]["return_mean"]
+        sampled = SCREEN / f"seed{r['seed']}" / "evaluation_sampled.json"
+        if sampled.is_file():  # the secondary: the same episodes with sampled actions
+            got = json.loads(sampled.read_text())["policies"]["run"]["return_mean"]
+            assert r["sampled_return"] == got != r["return"]
+        else:
+            assert r["sampled_return"] is None
     assert set(table["strategies"]) == {"target"} and table["paired"] == {}
     assert (tmp_path / "t2" / "table.md").read_text().startswith("# Table II with the walker")
 
@@ -63,13 +69,17 @@ def test_a_run_off_the_protocol_is_refused(t2, tmp_path):
 
 
 def test_paired_differences_over_common_seeds(t2):
-    def row(seed, ret, at, seen):
+    def row(seed, ret, at, seen, sampled=None):
         return dict(seed=seed, **{"return": ret}, displacement=ret / 10, falls=0.0,
-                    stands_at=at, stands=seen, walks_at=3e6, walks=False)  # fmt: skip
+                    stands_at=at, stands=seen, walks_at=3e6, walks=False,
+                    sampled_return=sampled)  # fmt: skip
 
-    a = [row(0, 10.0, 1e5, True), row(1, 20.0, 2e5, True), row(2, 5.0, 1e5, True)]
+    a = [row(0, 10.0, 1e5, True, 1.0), row(1, 20.0, 2e5, True, 2.0), row(2, 5.0, 1e5, True, 4.0)]
     b = [row(0, 7.0, 2e5, True), row(1, 17.0, 3e6, False)]  # seed 2 missing in b
     p = t2["paired"](a, b, 3_000_000)
+    assert "sampled_return" not in p  # b has no sampled evaluation
+    b = [row(0, 7.0, 2e5, True, 0.5), row(1, 17.0, 3e6, False, 1.0)]
+    assert t2["paired"](a, b, 3_000_000)["sampled_return"]["difference"] == pytest.approx(0.75)
     assert p["seeds"] == [0, 1]
     assert p["return"]["difference"] == pytest.approx(3.0) and p["return"]["ci95"] == [3.0, 3.0]
     # restricted means: b's censored seed counts as the budget
@@ -81,11 +91,14 @@ def test_a_unit_prints_its_commands(t2, capsys, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["table2_walker.py", "--strategy", "random", "--seed", "3",
                                       "--print"])  # fmt: skip
     assert t2["main"]() == 0
-    train, evaluate = capsys.readouterr().out.splitlines()
+    train, evaluate, sampled = capsys.readouterr().out.splitlines()
     assert train.startswith("jaxcl curriculum --pool multiwalker-curriculum --strategy random")
     assert "--seeds 3 --budget-steps 3000000" in train and "--learner ppo" in train
     assert train.endswith("--out runs/table2_walker/random_s3")
     assert "--run-dir runs/table2_walker/random_s3/seed3 --episodes 50" in evaluate
+    assert "--sampled" not in evaluate and evaluate.endswith("random_s3/evaluation.json")
+    assert "--run-dir runs/table2_walker/random_s3/seed3 --episodes 50 --sampled" in sampled
+    assert sampled.endswith("--out runs/table2_walker/random_s3/evaluation_sampled.json")
 
 
 def test_todo_lists_the_units_without_results_seed_major(t2, tmp_path):
