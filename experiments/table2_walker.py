@@ -80,24 +80,22 @@ PROTOCOL_FIELDS = {
 
 def unit_commands(strategy: str, seed: int, budget: int, runs: Path) -> list[list[str]]:
     """The unit's commands: train (the sweep tool, local), the 50-episode evaluation, and the
-    same episodes with sampled actions (the secondary, :func:`sampled_command`)."""
+    same episodes with sampled actions (the secondary; :func:`evaluate_command`)."""
     out = runs / f"{strategy}_s{seed}"
     train = ["jaxcl", "curriculum", "--pool", POOL, "--strategy", strategy,
              "--seeds", str(seed), "--budget-steps", str(budget), *TRAIN_FLAGS,
              "--out", str(out)]  # fmt: skip
-    evaluate = [sys.executable, str(ROOT / "multiwalker_evaluate.py"),
-                "--run-dir", str(out / f"seed{seed}"), "--episodes", "50",
-                "--out", str(out / "evaluation.json")]  # fmt: skip
-    return [train, evaluate, sampled_command(strategy, seed, runs)]
+    return [train, evaluate_command(out, seed), evaluate_command(out, seed, sampled=True)]
 
 
-def sampled_command(strategy: str, seed: int, runs: Path) -> list[str]:
-    """The secondary evaluation: the unit's final policy acting with its Gaussian samples on the
-    same 50 episodes (added 2026-12-22 after the screen's relapse analysis, RESULTS)."""
-    out = runs / f"{strategy}_s{seed}"
+def evaluate_command(out: Path, seed: int, *, sampled: bool = False) -> list[str]:
+    """The 50-episode evaluation of the unit's final policy into ``out/evaluation.json``; with
+    ``sampled``, the secondary (the policy's Gaussian samples on the same episodes, added
+    2026-12-22 after the screen's relapse analysis, RESULTS) into ``evaluation_sampled.json``."""
+    name = "evaluation_sampled.json" if sampled else "evaluation.json"
     return [sys.executable, str(ROOT / "multiwalker_evaluate.py"),
-            "--run-dir", str(out / f"seed{seed}"), "--episodes", "50", "--sampled",
-            "--out", str(out / "evaluation_sampled.json")]  # fmt: skip
+            "--run-dir", str(out / f"seed{seed}"), "--episodes", "50",
+            *(["--sampled"] if sampled else []), "--out", str(out / name)]  # fmt: skip
 
 
 def export_unit(strategy: str, seed: int, runs: Path, results: Path = RESULTS) -> Path:
@@ -372,21 +370,20 @@ def main(argv=None) -> int:
         print(f"note: --budget-steps {args.budget_steps} is not the protocol's {BUDGET}")
     cmds = unit_commands(args.strategy, args.seed, args.budget_steps, args.runs)
     if args.sampled_only:
-        cmds = [sampled_command(args.strategy, args.seed, args.runs)]
-        if not args.print:
-            subprocess.run(cmds[0], check=True)
-            name = "evaluation_sampled.json"
-            dst = args.results / args.strategy / f"seed{args.seed}"
-            dst.mkdir(parents=True, exist_ok=True)
-            shutil.copy(args.runs / f"{args.strategy}_s{args.seed}" / name, dst / name)
-            print(f"wrote {dst / name}")
-            return 0
+        cmds = cmds[-1:]
     if args.print:
         for c in cmds:
             print(" ".join(c))
         return 0
     for c in cmds:
         subprocess.run(c, check=True)
+    if args.sampled_only:  # copy only the new file: the unit's other outputs are committed
+        name = "evaluation_sampled.json"
+        dst = args.results / args.strategy / f"seed{args.seed}"
+        dst.mkdir(parents=True, exist_ok=True)
+        shutil.copy(args.runs / f"{args.strategy}_s{args.seed}" / name, dst / name)
+        print(f"wrote {dst / name}")
+        return 0
     print(f"wrote {export_unit(args.strategy, args.seed, args.runs, args.results)}")
     return 0
 

@@ -266,8 +266,9 @@ def load_actors(run_dir: str | Path, step: int | None = None) -> RunPolicy:
 def actor_host_policy(
     run: RunPolicy, task: Task, env: Any, *, sampled: bool = False
 ) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
-    """A run's deterministic actors as a host policy on a PettingZoo env, either family (for a
-    MultiWalker run, which :func:`evaluate` cannot run: :mod:`jaxcl.evaluation_multiwalker`).
+    """A run's actors (deterministic, or a PPO run's samples) as a host policy on a PettingZoo
+    env, either family (for a MultiWalker run, which :func:`evaluate` cannot run:
+    :mod:`jaxcl.evaluation_multiwalker`).
 
     The policy lays the raw observations into the run's slots
     (:func:`jaxcl.envs.slots.slot_obs`) and acts with :func:`jaxcl.maddpg.acting.greedy`, jitted;

@@ -82,7 +82,8 @@ def evaluate_multiwalker(
     report: Callable[[str, dict[str, Any]], None] | None = None,
     sampled: bool = False,
 ) -> dict[str, Any]:
-    """A MultiWalker run's deterministic policy (newest checkpoint, or ``step``) beside
+    """A MultiWalker run's policy (newest checkpoint, or ``step``; its mean action unless
+    ``sampled``) beside
     ``baselines`` on the same ``episodes`` (episode ``e`` resets with ``seed + e``).
 
     Args:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -330,7 +331,8 @@ def _plot(result: Mapping, path: Path) -> None:
             fontsize=7,
         )
     ax.set_xlabel("combined coordination complexity C")
-    ax.set_ylabel(f"difficulty ({_difficulty_text(result.get('difficulty', 'return'))})")
+    label = f"difficulty ({_difficulty_text(result.get('difficulty', 'return'))})"
+    ax.set_ylabel("\n".join(textwrap.wrap(label, 48)))  # the learned label outgrows the axis
     ax.set_title(
         f"{result['suite']} ({result['family']}): Spearman ρ = {_fmt(rho)}, "
         f"held-out ρ = {_fmt(held)}",
